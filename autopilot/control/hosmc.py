@@ -1,0 +1,109 @@
+"""`hosmc`: the project's chattering-free second-order sliding-mode heading controller.
+
+The paper's HOSMC acts on the raw step: its rudder jumps into motion, its surface leaves a
+steady error under a constant disturbance (the sway term of s), and its speed is fixed by β and
+the surface. This controller keeps the paper's structure — the rudder *rate* is the control and
+the rudder its integral, so δ is continuous — and adds three things:
+
+1. a reference (`reference.HeadingReference`) that the design model can follow exactly, giving
+   ψ_r, r_r, v_r and the feedforward rudder δ_r and rate δ̇_r;
+2. integral action: the error state is z = (ṽ, r̃, ψ̃, ∫ψ̃) with x̃ = x − x_r, so a constant yaw
+   disturbance or model error leaves no steady heading error;
+3. a sliding surface s = hᵀz placed by Ackermann's formula (`design.surface_from_poles`) so that
+   the sliding motion has a triple pole at −HSM_POLE.
+
+With s_c = ṡ + β s and the augmented model (A_z, B_z), the second-order law is
+
+    δ̇ = δ̇_r − (hᵀB_z)⁻¹ (hᵀA_z + β hᵀ) ż + K′ sat(s_c/Φ)
+
+(`design.hosmc` on the augmented model), integrated into δ with anti-windup at the rudder limit;
+the integrator of ψ̃ is frozen while the rudder is saturated. On the nominal model the error
+stays at zero and the rudder is δ_r; the sliding-mode feedback only corrects what the design
+model gets wrong.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot.control import design
+from autopilot.control.base import ControlOutput, HeadingController, design_model_from, switch
+from autopilot.control.reference import HeadingReference
+from autopilot.estimator import Estimate
+from autopilot.geo import wrap_pi
+from autopilot.params import Params
+
+
+def augmented_model(model: design.DesignModel) -> tuple[np.ndarray, np.ndarray]:
+    """(A_z, B_z) for z = (ṽ, r̃, ψ̃, ∫ψ̃)."""
+    A = np.zeros((4, 4))
+    A[:3, :3] = model.A
+    A[3, 2] = 1.0
+    B = np.zeros(4)
+    B[:3] = model.B
+    return A, B
+
+
+def yaw_surface(pole_radps: float) -> np.ndarray:
+    """h = (0, 1, 2λ, λ²) on z = (ṽ, r̃, ψ̃, ∫ψ̃): on s = 0 the heading error obeys
+    ψ̃̈ + 2λ ψ̃̇ + λ² ψ̃ = 0 (after differentiating once), a double pole at −λ."""
+    lam = pole_radps
+    return np.array([0.0, 1.0, 2.0 * lam, lam * lam])
+
+
+class Hosmc(HeadingController):
+    name = "hosmc"
+
+    def __init__(self, params: Params, dt: float) -> None:
+        self.delta = 0.0
+        self.integral = 0.0
+        self.reference: HeadingReference | None = None
+        super().__init__(params, dt)
+
+    def retune(self, params: Params) -> None:
+        super().retune(params)
+        model = design_model_from(params)
+        A, B = augmented_model(model)
+        pole = params["HSM_POLE"]
+        h = yaw_surface(pole)
+        self.beta = params["HSM_BETA"]
+        self.h = tuple(float(x) for x in h)
+        self.g = design.hosmc(A, B, h, self.beta, k_reach=0.0).g
+        self.k_switch = params["HSM_K_SW"]
+        self.phi = params["HSM_PHI"]
+        ref = (params["HSM_REF_POLE"], params["HSM_REF_WN"], params["HSM_REF_ZETA"], math.radians(params["HSM_REF_RATE"]))
+        if self.reference is None:
+            self.reference = HeadingReference(model, *ref, self.dt)
+        else:
+            self.reference.retune(model, *ref)
+
+    def reset(self, est: Estimate, setpoint_rad: float) -> None:
+        """Start from where the vehicle is: zero error, the rudder where it is measured."""
+        self.reference.reset(est.psi, est.r, est.r_dot, est.v)
+        self.delta = self.clamp_rudder(est.rudder)
+        self.integral = 0.0
+
+    def update(self, est: Estimate, setpoint_rad: float) -> ControlOutput:
+        ref = self.reference.update(setpoint_rad)
+        ev = est.v - ref.v
+        er = est.r - ref.r
+        epsi = wrap_pi(est.psi - ref.psi)
+        hv, hr, hp, hi = self.h
+        s = hv * ev + hr * er + hp * epsi + hi * self.integral
+        # ż = (ṽ̇, r̃̇, ψ̃̇, ψ̃), from the design model driven by the measured rudder
+        z_dot = (est.v_dot - ref.v_dot, est.r_dot - ref.a, er, epsi)
+        s_dot = hv * z_dot[0] + hr * z_dot[1] + hp * z_dot[2] + hi * z_dot[3]
+        s_c = s_dot + self.beta * s
+        g = self.g
+        delta_dot = (
+            ref.rudder_rate
+            + g[0] * z_dot[0] + g[1] * z_dot[1] + g[2] * z_dot[2] + g[3] * z_dot[3]
+            + self.k_switch * switch(s_c, self.phi, 1)
+        )
+        unclamped = self.delta + self.dt * delta_dot
+        self.delta = self.clamp_rudder(unclamped)
+        if self.delta == unclamped:
+            self.integral += self.dt * epsi
+        return ControlOutput(self.delta, s, s_c, ref.psi)

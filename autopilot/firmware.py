@@ -1,0 +1,283 @@
+"""The autopilot firmware: bus in, estimate, mode, heading control, bus out — once per tick.
+
+The firmware does not know it is simulated. Its only inputs are decoded bus messages (from its
+`BusPort`) and commands from the ground-station bridge (`arm`, `set_mode`, `set_heading`, …); its
+only outputs are bus messages (ArrayCommand to the rudder servo, RawCommand to the ESC, its own
+NodeStatus) and the telemetry snapshot `status`. Time is what the scheduler passes in.
+
+Tasks (`tasks()`), in the order they run within a tick:
+    control      at LOOP_RATE_HZ: read the bus, judge node health, estimate, run the mode and
+                 the controller, command the actuators
+    node_status  at 1 Hz: broadcast the autopilot's own NodeStatus
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Protocol
+
+from autopilot import control
+from autopilot.control.base import ControlOutput, design_model_from
+from autopilot.estimator import Estimate, Estimator
+from autopilot.geo import LocalFrame
+from autopilot.health import HealthMonitor
+from autopilot.messages import (
+    COMMAND_TYPE_UNITLESS,
+    ESC_RAW_MAX,
+    HEALTH_OK,
+    HEALTH_WARNING,
+    ActuatorStatus,
+    ArrayCommand,
+    BusMessage,
+    Command,
+    EscStatus,
+    GlobalNavigationSolution,
+    MODE_OPERATIONAL,
+    NodeStatus,
+    RawCommand,
+    Received,
+)
+from autopilot.mission import Mission, MissionExecutor
+from autopilot.modes import MODES, Demand, ModeId
+from autopilot.params import Params
+from autopilot.scheduler import Task
+
+RUDDER_ACTUATOR_ID = 1
+SEVERITY = {"emergency": 0, "alert": 1, "critical": 2, "error": 3, "warning": 4, "notice": 5, "info": 6, "debug": 7}
+
+
+class BusPort(Protocol):
+    """The firmware's CAN port: decoded messages in, messages out."""
+
+    def receive(self) -> Iterable[Received]: ...
+
+    def send(self, message: BusMessage) -> None: ...
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something worth telling the ground station (becomes a STATUSTEXT)."""
+
+    t: float
+    severity: str
+    text: str
+
+
+@dataclass(slots=True)
+class Status:
+    """What the firmware did in its last control tick: telemetry and logs read this."""
+
+    t: float = 0.0
+    mode: ModeId = ModeId.MANUAL
+    armed: bool = False
+    setpoint_rad: float | None = None
+    heading_ref_rad: float = 0.0
+    est: Estimate | None = None
+    rudder_cmd_rad: float = 0.0
+    prop_cmd_radps: float = 0.0
+    s: float = 0.0
+    s_c: float = 0.0
+    node_failsafe: bool = False
+    ticks: int = 0
+    mission_index: int = 0
+
+
+@dataclass
+class Firmware:
+    params: Params
+    port: BusPort
+    frame: LocalFrame
+    mission: Mission | None = None
+    status: Status = field(default_factory=Status)
+    events: list[Event] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        p = self.params
+        self.rate_hz = int(p["LOOP_RATE_HZ"])
+        self.dt = 1.0 / self.rate_hz
+        self.node_id = int(p["CAN_NODE_ID"])
+        self.ids = {"rudder": int(p["CAN_SERVO_ID"]), "esc": int(p["CAN_ESC_ID"]), "nav": int(p["CAN_NAV_ID"])}
+        self.health = HealthMonitor.for_ids(self.ids, self.dt, int(p["FS_MISSED"]), p["FS_NODE_TIMEOUT"])
+        self.estimator = Estimator(design_model_from(p), self.dt, p["EST_GAIN"], self.frame)
+        self.controller = control.build(p, self.dt)
+        self._params_version = p.version
+        self._ctl_type = p["CTL_TYPE"]
+        self.mode: ModeId = ModeId.MANUAL
+        self.armed = False
+        self.setpoint_rad: float | None = None
+        self.manual_rudder_rad = 0.0
+        self.speed_mps = p["SPD_CRUISE"]
+        self._cruise_raw = self._esc_raw()
+        self.mission_executor = MissionExecutor(self.mission) if self.mission else None
+        self._needs_reset = True
+        self._last_output = ControlOutput(0.0, 0.0, 0.0, 0.0)
+        self._pending_mode: ModeId | None = None
+        self.propeller_rpm = 0
+        self.boot_s = 0.0
+
+    # ---- the task table ------------------------------------------------------------------
+    def tasks(self) -> list[Task]:
+        return [
+            Task("control", self.rate_hz, self._control),
+            Task("node_status", 1, self._node_status),
+        ]
+
+    # ---- commands (from the ground-station bridge or a mission runner) ---------------------
+    def event(self, now_s: float, severity: str, text: str) -> None:
+        self.events.append(Event(now_s, severity, text))
+
+    def arm(self, now_s: float) -> str | None:
+        """Arm; None on success, else the reason it was refused."""
+        if self.armed:
+            return None
+        failing = self.health.failing()
+        if failing:
+            reason = "; ".join(f"{n.role} node {n.node_id}: {n.reason}" for n in failing)
+            self.event(now_s, "critical", f"Arming refused: {reason}")
+            return reason
+        self.armed = True
+        self._needs_reset = True
+        self.event(now_s, "info", "Armed")
+        return None
+
+    def disarm(self, now_s: float) -> None:
+        if self.armed:
+            self.armed = False
+            self.event(now_s, "info", "Disarmed")
+
+    def set_mode(self, mode: ModeId, now_s: float) -> str | None:
+        """Switch mode; None on success, else the reason it was refused."""
+        m = MODES[mode]
+        if not m.user_selectable:
+            return f"{mode.name} cannot be selected"
+        if mode == ModeId.AUTO and (self.mission_executor is None or not self.mission_executor.mission.items):
+            return "no mission loaded"
+        self._pending_mode = mode
+        return None
+
+    def set_heading(self, heading_rad: float) -> None:
+        self.setpoint_rad = heading_rad
+
+    def load_mission(self, mission: Mission) -> None:
+        self.mission = mission
+        self.mission_executor = MissionExecutor(mission)
+
+    # ---- the control task ----------------------------------------------------------------
+    def _dispatch(self, rx: Received, now_s: float) -> None:
+        role = self.health.role_of(rx.source_node_id)
+        if role is None:
+            return  # foreign node: ignored
+        msg = rx.message
+        if isinstance(msg, NodeStatus):
+            self.health.on_node_status(role, msg, now_s)
+        elif role == "nav" and isinstance(msg, GlobalNavigationSolution):
+            if _nav_finite(msg):
+                self.estimator.on_nav(msg)
+                self.health.on_data("nav", now_s)
+        elif role == "rudder" and isinstance(msg, ActuatorStatus):
+            if msg.actuator_id == RUDDER_ACTUATOR_ID and math.isfinite(msg.position):
+                self.estimator.on_rudder(msg.position)
+                self.health.on_data("rudder", now_s)
+        elif role == "esc" and isinstance(msg, EscStatus):
+            if msg.esc_index == 0:
+                self.propeller_rpm = msg.rpm
+                self.health.on_data("esc", now_s)
+
+    def _apply_params(self) -> None:
+        p = self.params
+        if p["CTL_TYPE"] != self._ctl_type:
+            self.controller = control.build(p, self.dt)
+            self._ctl_type = p["CTL_TYPE"]
+            self._needs_reset = True
+        else:
+            self.controller.retune(p)
+        self.estimator.retune(design_model_from(p), p["EST_GAIN"])
+        self.health.missed_periods = int(p["FS_MISSED"])
+        self.health.node_timeout_s = p["FS_NODE_TIMEOUT"]
+        self.speed_mps = p["SPD_CRUISE"]
+        self._cruise_raw = self._esc_raw()
+        self._params_version = p.version
+
+    def _control(self, now_s: float) -> None:
+        for rx in self.port.receive():
+            self._dispatch(rx, now_s)
+        if self.params.version != self._params_version:
+            self._apply_params()
+        for role, ok, reason in self.health.update(now_s):
+            node = f"{role} node {self.ids[role]}"
+            if ok:
+                self.event(now_s, "notice", f"{node} OK")
+            else:
+                self.event(now_s, "critical" if self.armed else "warning", f"{node} lost: {reason}")
+        est = self.estimator.step(now_s)
+
+        if self._pending_mode is not None and est.valid:
+            self._enter_mode(self._pending_mode, est, now_s)
+            self._pending_mode = None
+
+        node_failsafe = self.armed and not self.health.all_ok
+        rudder, out = 0.0, self._last_output
+        if not self.armed or not est.valid:
+            self._needs_reset = True
+        elif node_failsafe:
+            rudder = self._last_output.rudder_rad if self.params["FS_NODE_ACTION"] == 1 else 0.0
+            self._needs_reset = True
+        else:
+            demand: Demand = MODES[self.mode].run(self, est, now_s)
+            if demand.setpoint_rad is not None:
+                if self._needs_reset:
+                    self.controller.reset(est, demand.setpoint_rad)
+                    self._needs_reset = False
+                out = self.controller.update(est, demand.setpoint_rad)
+                rudder = out.rudder_rad
+            else:
+                rudder = self.controller.clamp_rudder(demand.rudder_rad or 0.0)
+                self._needs_reset = True
+        if not node_failsafe:
+            self._last_output = ControlOutput(rudder, out.s, out.s_c, out.heading_ref_rad)
+        self._actuate(rudder)
+
+        st = self.status
+        st.t, st.mode, st.armed, st.setpoint_rad = now_s, self.mode, self.armed, self.setpoint_rad
+        st.heading_ref_rad, st.est = out.heading_ref_rad, est
+        st.rudder_cmd_rad, st.s, st.s_c = rudder, out.s, out.s_c
+        st.node_failsafe = node_failsafe
+        st.ticks += 1
+        st.mission_index = self.mission_executor.index if self.mission_executor else 0
+
+    def _enter_mode(self, mode: ModeId, est: Estimate, now_s: float) -> None:
+        refusal = MODES[mode].enter(self, est)
+        if refusal:
+            self.event(now_s, "warning", f"Mode {mode.name} refused: {refusal}")
+            return
+        if mode != self.mode:
+            self.event(now_s, "info", f"Mode {mode.name}")
+        self.mode = mode
+        self._needs_reset = True
+
+    def _esc_raw(self) -> int:
+        """The RawCommand value for the cruise speed: n = U / PROP_ADV_M, scaled to ±8191."""
+        n = self.speed_mps / self.params["PROP_ADV_M"]
+        raw = int(round(n / self.params["ESC_MAX_RADS"] * ESC_RAW_MAX))
+        return max(-ESC_RAW_MAX, min(ESC_RAW_MAX, raw))
+
+    def _actuate(self, rudder_rad: float) -> None:
+        unitless = rudder_rad / self.controller.rudder_limit_rad
+        unitless = 1.0 if unitless > 1.0 else -1.0 if unitless < -1.0 else unitless
+        self.port.send(ArrayCommand((Command(RUDDER_ACTUATOR_ID, COMMAND_TYPE_UNITLESS, unitless),)))
+        raw = self._cruise_raw if self.armed else 0
+        self.port.send(RawCommand((raw,)))
+        self.status.prop_cmd_radps = raw / ESC_RAW_MAX * self.params["ESC_MAX_RADS"]
+
+    def _node_status(self, now_s: float) -> None:
+        health = HEALTH_OK if self.health.all_ok else HEALTH_WARNING
+        self.port.send(NodeStatus(uptime_sec=int(now_s - self.boot_s), health=health, mode=MODE_OPERATIONAL))
+
+
+def _nav_finite(nav: GlobalNavigationSolution) -> bool:
+    """All the fields the firmware uses are finite (a sum is finite only if every term is)."""
+    return math.isfinite(
+        nav.latitude + nav.longitude + sum(nav.orientation_xyzw) + sum(nav.linear_velocity_body)
+        + sum(nav.angular_velocity_body)
+    )

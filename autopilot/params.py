@@ -1,0 +1,210 @@
+"""Firmware parameters: one table of every tunable, with units, range, default and a stable name.
+
+The same table feeds configuration validation (its `yaml` path under the `autopilot:` section of a
+config or mission file), the MAVLink parameter protocol (names of at most 16 characters, stable
+indices in table order) and the parameter file. Values are stored in the unit named by the
+parameter (degrees for *_DEG, …); the firmware converts to SI where it uses them.
+
+A value is either a float (MAV_PARAM_TYPE_REAL32) or an integer (MAV_PARAM_TYPE_INT32). Enum
+parameters are integers with named choices; in YAML either the name or the number is accepted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    name: str
+    default: float | int
+    unit: str
+    min: float
+    max: float
+    doc: str
+    yaml: str  # path under the `autopilot:` section of a configuration file
+    integer: bool = False
+    choices: Mapping[int, str] = field(default_factory=dict)
+    reboot_required: bool = False  # takes effect at the next start, not at the next tick
+    readonly: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.name) > 16:
+            raise ValueError(f"parameter name {self.name!r} is longer than MAVLink's 16 characters")
+        if not (self.min <= self.default <= self.max):
+            raise ValueError(f"parameter {self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+    def allowed(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(f"{v} ({k})" for k, v in self.choices.items())
+        kind = "an integer" if self.integer else "a number"
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{kind} in [{self.min:g}, {self.max:g}]{unit}"
+
+    def coerce(self, value) -> float | int:
+        """The value as this parameter stores it, or ValueError with what is allowed."""
+        if isinstance(value, str) and self.choices:
+            for k, v in self.choices.items():
+                if v == value:
+                    return k
+            raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+        x = float(value)
+        if math.isnan(x) or math.isinf(x):
+            raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+        if self.integer:
+            if x != math.floor(x):
+                raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+            x = int(x)
+            if self.choices and x not in self.choices:
+                raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+        if not (self.min <= x <= self.max):
+            raise ValueError(f"{value!r} is out of range; expected {self.allowed()}")
+        return x
+
+    def display(self, value) -> str:
+        if self.choices:
+            return self.choices.get(int(value), str(value))
+        return f"{value:g}"
+
+
+CONTROLLERS = {0: "smc_paper", 1: "hosmc_paper", 2: "hosmc"}
+SWITCHING = {0: "sign", 1: "sat"}
+NODE_LOSS_ACTIONS = {0: "neutral", 1: "hold"}
+
+
+def _p(name, default, unit, lo, hi, yaml, doc, **kw) -> ParamDef:
+    return ParamDef(name=name, default=default, unit=unit, min=lo, max=hi, yaml=yaml, doc=doc, **kw)
+
+
+PARAMS: tuple[ParamDef, ...] = (
+    # Loop
+    _p("LOOP_RATE_HZ", 50, "Hz", 10, 400, "rate_hz", "control loop rate", integer=True, reboot_required=True),
+    # Controller choice
+    _p("CTL_TYPE", 2, "", 0, 2, "controller", "heading controller", integer=True, choices=CONTROLLERS),
+    # The firmware's design model (paper eq. 19)
+    _p("DM_A11", -0.209, "1/s", -10, 10, "design_model.a11", "design model: ∂v̇/∂v"),
+    _p("DM_A12", -0.605, "m/s/rad", -10, 10, "design_model.a12", "design model: ∂v̇/∂r"),
+    _p("DM_A21", -0.054, "rad/s/m", -10, 10, "design_model.a21", "design model: ∂ṙ/∂v"),
+    _p("DM_A22", -0.569, "1/s", -10, 10, "design_model.a22", "design model: ∂ṙ/∂r"),
+    _p("DM_B1", 0.145, "m/s²/rad", -10, 10, "design_model.b1", "design model: ∂v̇/∂δ"),
+    _p("DM_B2", -0.152, "1/s²", -10, 10, "design_model.b2", "design model: ∂ṙ/∂δ"),
+    # Sliding surface of the paper's laws, s = h_v ṽ + h_r r̃ + h_psi ψ̃ (paper eq. 24)
+    _p("SMC_H_V", 0.15, "rad·s/m", -100, 100, "surface.h_v", "paper surface: sway weight (ϖ)"),
+    _p("SMC_H_R", 1.65, "s", -100, 100, "surface.h_r", "paper surface: yaw-rate weight (χ)"),
+    _p("SMC_H_PSI", 1.0, "", -100, 100, "surface.h_psi", "paper surface: heading weight (ϑ)"),
+    # smc_paper: eq. (29) as printed
+    _p("SMP_K_V", 0.526, "rad·s/m", -100, 100, "smc_paper.k_v", "eq. 29: sway gain as printed"),
+    _p("SMP_K_R", 0.162, "s", -100, 100, "smc_paper.k_r", "eq. 29: yaw-rate gain as printed"),
+    _p("SMP_K_PSI", 4.3465, "", -100, 100, "smc_paper.k_psi", "eq. 29: heading gain as printed"),
+    _p("SMP_K_SW", 1.5, "rad", 0, 10, "smc_paper.k_switch", "eq. 29: switching gain"),
+    _p("SMP_PHI", 0.05, "", 1e-6, 10, "smc_paper.phi", "eq. 29: boundary layer Φ (used by sat)"),
+    _p("SMP_SWITCH", 0, "", 0, 1, "smc_paper.switching", "eq. 29: sign as printed, or sat(s/Φ)",
+       integer=True, choices=SWITCHING),
+    # hosmc_paper: eqs. (30)-(34), gains derived from the design model and surface
+    _p("HSP_BETA", 0.25, "1/s", 1e-3, 100, "hosmc_paper.beta", "eq. 32: s_c = ṡ + β s"),
+    _p("HSP_K_SW", 0.75, "rad/s", 0, 10, "hosmc_paper.k_switch", "eq. 34: switching gain K′"),
+    _p("HSP_PHI", 0.05, "", 1e-6, 10, "hosmc_paper.phi", "eq. 34: boundary layer Φ (used by sat)"),
+    _p("HSP_SWITCH", 0, "", 0, 1, "hosmc_paper.switching", "eq. 34: sign as printed, or sat(s_c/Φ)",
+       integer=True, choices=SWITCHING),
+    # hosmc: the project's reference-model second-order SMC with integral action
+    _p("HSM_REF_POLE", 0.3, "rad/s", 0.01, 10, "hosmc.reference_pole",
+       "heading reference: its real pole"),
+    _p("HSM_REF_WN", 0.475, "rad/s", 0.01, 10, "hosmc.reference_wn",
+       "heading reference: natural frequency of its complex pole pair"),
+    _p("HSM_REF_ZETA", 0.6, "", 0.1, 2, "hosmc.reference_zeta",
+       "heading reference: damping of its complex pole pair"),
+    _p("HSM_REF_RATE", 5.0, "deg/s", 0.1, 30, "hosmc.reference_rate_dps",
+       "reference filter: largest turn rate it asks for"),
+    _p("HSM_POLE", 1.0, "rad/s", 0.01, 10, "hosmc.sliding_pole",
+       "sliding-mode dynamics: triple pole of the error on the surface"),
+    _p("HSM_BETA", 1.0, "1/s", 1e-3, 100, "hosmc.beta", "s_c = ṡ + β s"),
+    _p("HSM_K_SW", 0.3, "rad/s", 0, 10, "hosmc.k_switch", "switching gain on sat(s_c/Φ)"),
+    _p("HSM_PHI", 0.02, "", 1e-6, 10, "hosmc.phi", "boundary layer Φ of s_c"),
+    # Rudder, as the firmware knows it (ArrayCommand UNITLESS ±1 = ±RUD_LIMIT_DEG)
+    _p("RUD_LIMIT_DEG", 20.0, "deg", 1, 45, "rudder_limit_deg", "rudder travel; full-scale of the UNITLESS command"),
+    # Estimator
+    _p("EST_GAIN", 1.0, "", 0.01, 1, "estimator_gain",
+       "weight of the measurement against the design-model prediction (1: measurement only)"),
+    # Speed and propulsion
+    _p("SPD_CRUISE", 1.8, "m/s", 0, 3, "cruise_speed_mps", "surge speed the propeller is set for"),
+    _p("PROP_ADV_M", 0.012, "m/rad", 1e-4, 1, "propeller_advance_m", "shaft speed for a speed: n = U / PROP_ADV_M"),
+    _p("ESC_MAX_RADS", 300.0, "rad/s", 1, 5000, "esc_full_scale_radps", "propeller speed at RawCommand ±8191"),
+    # Bus: node IDs (DroneCAN 1..127) and loss detection
+    _p("CAN_NODE_ID", 10, "", 1, 127, "can.node_id", "the autopilot's own DroneCAN node ID",
+       integer=True, reboot_required=True),
+    _p("CAN_SERVO_ID", 20, "", 1, 127, "can.servo_node_id", "node ID of the rudder servo",
+       integer=True, reboot_required=True),
+    _p("CAN_ESC_ID", 30, "", 1, 127, "can.esc_node_id", "node ID of the propeller ESC",
+       integer=True, reboot_required=True),
+    _p("CAN_NAV_ID", 40, "", 1, 127, "can.nav_node_id", "node ID of the navigation sensor",
+       integer=True, reboot_required=True),
+    _p("FS_MISSED", 3, "", 1, 100, "failsafe.missed_periods",
+       "a data stream (servo Status, navigation, ESC Status) is lost after this many missed periods",
+       integer=True),
+    _p("FS_NODE_TIMEOUT", 3.0, "s", 0.1, 60, "failsafe.node_timeout_s",
+       "a node whose NodeStatus is silent this long is lost (DroneCAN OFFLINE_TIMEOUT_MS is 3 s)"),
+    _p("FS_NODE_ACTION", 0, "", 0, 1, "failsafe.node_loss_action",
+       "rudder on a lost or failed node: neutral, or hold the last command",
+       integer=True, choices=NODE_LOSS_ACTIONS),
+)
+
+BY_NAME: dict[str, ParamDef] = {p.name: p for p in PARAMS}
+BY_YAML: dict[str, ParamDef] = {p.yaml: p for p in PARAMS}
+
+
+class ParamError(ValueError):
+    """A refused parameter write: unknown name, wrong type, out of range, NaN, or read-only."""
+
+
+class Params:
+    """Current parameter values, in table order (the index is stable for a given firmware)."""
+
+    def __init__(self, table: Iterable[ParamDef] = PARAMS, values: Mapping[str, float | int] | None = None) -> None:
+        self.table: tuple[ParamDef, ...] = tuple(table)
+        self._defs = {p.name: p for p in self.table}
+        self._values: dict[str, float | int] = {p.name: p.default for p in self.table}
+        self.version = 0  # incremented on every accepted change; the firmware re-reads on change
+        for name, value in (values or {}).items():
+            self.set(name, value)
+
+    def __getitem__(self, name: str) -> float | int:
+        return self._values[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._values
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    def definition(self, name: str) -> ParamDef:
+        try:
+            return self._defs[name]
+        except KeyError:
+            raise ParamError(f"parameter {name!r} does not exist") from None
+
+    def index(self, name: str) -> int:
+        return self.table.index(self.definition(name))
+
+    def items(self):
+        return ((p.name, self._values[p.name]) for p in self.table)
+
+    def as_dict(self) -> dict[str, float | int]:
+        return dict(self.items())
+
+    def set(self, name: str, value, *, allow_readonly: bool = False) -> float | int:
+        """Set a parameter; returns the stored value or raises ParamError (the old value stays)."""
+        p = self.definition(name)
+        if p.readonly and not allow_readonly:
+            raise ParamError(f"parameter {name} is read-only")
+        try:
+            x = p.coerce(value)
+        except ValueError as e:
+            raise ParamError(f"parameter {name}: {e}") from None
+        if self._values[name] != x:
+            self._values[name] = x
+            self.version += 1
+        return x

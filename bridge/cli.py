@@ -1,0 +1,206 @@
+"""The `auvemu` command.
+
+Every user error (a bad configuration key, an unreadable file, an impossible option) ends in one
+line on stderr, `auvemu: error: ...`, and exit status 2; nothing is half-written. Set
+AUVEMU_DEBUG=1 to get a traceback for an unexpected failure, which is always a bug.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+EXIT_BUG = 3
+
+
+class UsageError(Exception):
+    pass
+
+
+def _mission_path(arg: str) -> Path:
+    """A mission file: the path as given, else config/missions/NAME.yaml from the current directory."""
+    p = Path(arg)
+    if p.is_file():
+        return p
+    for cand in (Path("config/missions") / arg, Path("config/missions") / f"{arg}.yaml"):
+        if cand.is_file():
+            return cand
+    raise UsageError(f"{arg}: no such mission file (also looked in config/missions/)")
+
+
+def _overrides(args) -> dict:
+    ov = {}
+    if getattr(args, "controller", None):
+        ov["autopilot.controller"] = args.controller
+    if getattr(args, "switching", None):
+        if args.controller == "hosmc":
+            raise UsageError("--switching applies to the paper's controllers (smc_paper, hosmc_paper)")
+        # only the active controller reads its own switching parameter
+        ov["autopilot.smc_paper.switching"] = args.switching
+        ov["autopilot.hosmc_paper.switching"] = args.switching
+    if getattr(args, "plant", None):
+        ov["plant.model"] = args.plant
+    if getattr(args, "rate", None) is not None:
+        ov["autopilot.rate_hz"] = args.rate
+    return ov
+
+
+def cmd_mission(args) -> int:
+    from bridge import config
+    from bridge.report import plot_run, summary_lines, write_csv
+    from bridge.runner import run_mission
+
+    cfg = config.load(config=args.config, mission=_mission_path(args.file), overrides=_overrides(args))
+    run = run_mission(cfg)
+    if args.log:
+        write_csv(args.log, run.sim.recorder.rows)
+    if args.plot:
+        plot_run(args.plot, run.columns, f"{cfg.name}: {run.report['controller']} on {cfg.plant_name}")
+    if args.json:
+        print(json.dumps(run.report, allow_nan=False))
+    else:
+        print("\n".join(summary_lines(run.report)))
+        for label, path in (("log", args.log), ("plot", args.plot)):
+            if path:
+                print(f"{label:<11} {path}")
+    return 0
+
+
+COMPARE_SET = (
+    ("smc_paper", "sign"), ("smc_paper", "sat"), ("hosmc_paper", "sign"), ("hosmc_paper", "sat"), ("hosmc", None),
+)
+
+
+def cmd_compare(args) -> int:
+    from bridge import config
+    from bridge.report import plot_compare
+    from bridge.runner import run_mission
+
+    path = _mission_path(args.file)
+    runs = []
+    for ctl, sw in COMPARE_SET:
+        ov = {"autopilot.controller": ctl}
+        if sw:
+            ov[f"autopilot.{ctl}.switching"] = sw
+        if args.plant:
+            ov["plant.model"] = args.plant
+        if args.rate is not None:
+            ov["autopilot.rate_hz"] = args.rate
+        cfg = config.load(config=args.config, mission=path, overrides=ov)
+        runs.append(run_mission(cfg))
+    if args.json:
+        print(json.dumps({"mission": runs[0].report["mission"], "runs": [r.report for r in runs]}, allow_nan=False))
+    else:
+        print(f"mission {runs[0].report['mission']} on {runs[0].report['plant']}, "
+              f"{runs[0].report['loop']['rate_hz']} Hz\n")
+        head = f"{'controller':<20} {'leg':>3} {'settle 2%':>10} {'overshoot':>10} {'ss error':>10} " \
+               f"{'rudder TV':>12} {'rudder max':>10} {'HF share':>9}"
+        print(head)
+        for r in runs:
+            for i, m in enumerate(r.report["legs"], 1):
+                st = "never" if m["settling_time_2pct_s"] is None else f"{m['settling_time_2pct_s']:.2f} s"
+                os_ = "-" if m["overshoot_pct"] is None else f"{m['overshoot_pct']:.2f} %"
+                print(f"{r.report['controller']:<20} {i:>3} {st:>10} {os_:>10} "
+                      f"{m['steady_state_error_deg']:>9.4f}° {m['rudder_total_variation_deg']:>11.2f}° "
+                      f"{m['rudder_max_deg']:>9.2f}° {100 * m['rudder_hf_power_share']:>7.2f} %")
+    if args.plot:
+        plot_compare(args.plot, [(r.report["controller"], r.columns,
+                                  any(m["rudder_hf_power_share"] > 0.5 for m in r.report["legs"])) for r in runs],
+                     f"{runs[0].report['mission']}: controllers compared on {runs[0].report['plant']}")
+        if not args.json:
+            print(f"\nplot {args.plot}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from bridge.bench import run_bench
+
+    result = run_bench(quick=args.quick, repeats=args.repeats)
+    print(json.dumps(result, indent=None if args.compact else 2))
+    return 0
+
+
+def cmd_params(args) -> int:
+    from autopilot.params import PARAMS
+
+    if args.action == "list":
+        for p in PARAMS:
+            flags = " (reboot)" if p.reboot_required else ""
+            print(f"{p.name:<16} {p.display(p.default):>10} {p.unit:<8} autopilot.{p.yaml:<34} {p.allowed()}{flags}")
+            print(f"{'':16} {p.doc}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from autopilot.control import REGISTRY
+
+    ap = argparse.ArgumentParser(
+        prog="auvemu",
+        description="Emulated AUV firmware: sliding-mode heading control over DroneCAN, flown over MAVLink.",
+    )
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+
+    m = sub.add_parser("mission", help="run a YAML mission in lockstep and report control quality")
+    m.add_argument("file", metavar="FILE", help="mission file (or a name in config/missions/)")
+    m.add_argument("--config", metavar="FILE", help="configuration file under the mission (default: embedded)")
+    m.add_argument("--controller", choices=sorted(REGISTRY), help="override the mission's controller")
+    m.add_argument("--switching", choices=("sign", "sat"), help="switching function of a paper controller")
+    m.add_argument("--plant", choices=("linear", "nps_auv2"), help="override the mission's plant")
+    m.add_argument("--rate", type=int, metavar="HZ", help="control loop rate (10-400 Hz)")
+    m.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    m.add_argument("--plot", metavar="PNG", help="write the paper's Figures 5-9 quantities to a PNG")
+    m.add_argument("--log", metavar="CSV", help="write the full-rate log")
+    m.set_defaults(func=cmd_mission)
+
+    c = sub.add_parser("compare", help="run every controller on one mission, side by side")
+    c.add_argument("file", metavar="FILE")
+    c.add_argument("--config", metavar="FILE")
+    c.add_argument("--plant", choices=("linear", "nps_auv2"))
+    c.add_argument("--rate", type=int, metavar="HZ")
+    c.add_argument("--json", action="store_true")
+    c.add_argument("--plot", metavar="PNG", help="overlay the runs in one figure")
+    c.set_defaults(func=cmd_compare)
+
+    b = sub.add_parser("bench", help="measure lockstep speed; prints JSON")
+    b.add_argument("--quick", action="store_true", help="fewer, shorter runs (for smoke tests)")
+    b.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is reported")
+    b.add_argument("--compact", action="store_true", help="one-line JSON")
+    b.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("params", help="the firmware's parameter table")
+    p.add_argument("action", choices=("list",))
+    p.set_defaults(func=cmd_params)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from bridge.config import ConfigError
+    from bridge.report import OutputError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except (ConfigError, UsageError, OutputError) as e:
+        print(f"auvemu: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("auvemu: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug: say so in one line unless asked for the traceback
+        if os.environ.get("AUVEMU_DEBUG"):
+            raise
+        print(f"auvemu: internal error (a bug; AUVEMU_DEBUG=1 shows the traceback): {type(e).__name__}: {e}",
+              file=sys.stderr)
+        return EXIT_BUG
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,575 @@
+"""Configuration and mission files: YAML in, one validated, typed `SimConfig` out.
+
+Every file is parsed with `yaml.safe_load` and checked once, at load, against the schema below
+(simulation side) and the firmware's parameter table (`autopilot:` section). Any problem is one
+`ConfigError` line naming the file, the key path, the value and what is allowed; an unknown key is
+an error. Layers, later ones winning: the embedded defaults (the NPS AUV II, `hosmc`, 50 Hz),
+a vehicle file, a configuration file, a mission file, and command-line overrides.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from autopilot.mission import HeadingLeg, Mission
+from autopilot.params import BY_YAML, PARAMS
+from plant.actuators import PropellerParams, RudderParams
+from plant.environment import Environment
+from plant.linear import LinearHull
+from plant.nps_auv2 import NpsAuv2Hull
+from plant.vehicle import PlantParams
+from bridge.nodes import NavNoise
+
+
+class ConfigError(ValueError):
+    """A configuration problem, as one line: `file: key.path: value ...; expected ...`."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Schema
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Leaf:
+    kind: str  # "float", "int", "str", "choice", "bool"
+    default: Any
+    lo: float = -math.inf
+    hi: float = math.inf
+    unit: str = ""
+    choices: tuple = ()
+    nullable: bool = False  # null allowed (meaning stated in doc)
+    doc: str = ""
+
+    def allowed(self) -> str:
+        if self.kind == "choice":
+            s = "one of " + ", ".join(str(c) for c in self.choices)
+        elif self.kind == "str":
+            s = "a string"
+        elif self.kind == "bool":
+            s = "true or false"
+        else:
+            kind = "an integer" if self.kind == "int" else "a number"
+            unit = f" {self.unit}" if self.unit else ""
+            if math.isinf(self.lo) and math.isinf(self.hi):
+                s = f"{kind}{unit}"
+            else:
+                s = f"{kind} in [{self.lo:g}, {self.hi:g}]{unit}"
+        if self.nullable:
+            s += f", or null ({self.doc})" if self.doc else ", or null"
+        return s
+
+    def coerce(self, value: Any) -> Any:
+        if value is None:
+            if self.nullable:
+                return None
+            raise ValueError(f"null is not allowed; expected {self.allowed()}")
+        if self.kind == "choice":
+            if value in self.choices:
+                return value
+            raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
+        if self.kind == "str":
+            if isinstance(value, str):
+                return value
+            raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
+        if self.kind == "bool":
+            if isinstance(value, bool):
+                return value
+            raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
+        if self.kind == "int":
+            if x != math.floor(x):
+                raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
+            x = int(x)
+        if not (self.lo <= x <= self.hi):
+            raise ValueError(f"{_show(value)} is out of range; expected {self.allowed()}")
+        return x
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (dict, list)):
+        s = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip()
+        return s if len(s) < 60 else s[:57] + "..."
+    if value is None:
+        return "null"
+    return str(value)
+
+
+_NPS = NpsAuv2Hull()
+_LIN = LinearHull()
+_RUD = RudderParams()
+_PROP = PropellerParams()
+
+PLANT_SCHEMA = {
+    "model": Leaf("choice", "nps_auv2", choices=("linear", "nps_auv2"),
+                  doc="linear: the paper's eq. (19); nps_auv2: the nonlinear truth model"),
+    "surge_speed_mps": Leaf("float", 1.8, 0.3, 3.0, "m/s"),
+    "substeps": Leaf("int", 1, 1, 100, doc="RK4 steps per loop tick"),
+    "rudder": {
+        "limit_deg": Leaf("float", math.degrees(_RUD.limit_rad), 1.0, 45.0, "deg"),
+        "rate_limit_dps": Leaf("float", math.degrees(_RUD.rate_limit_radps), 0.1, 1000.0, "deg/s",
+                               nullable=True, doc="no rate limit"),
+        "lag_s": Leaf("float", _RUD.lag_s, 0.0, 5.0, "s", doc="0: no lag"),
+    },
+    "propeller": {
+        "lag_s": Leaf("float", _PROP.lag_s, 0.0, 30.0, "s"),
+        "max_speed_radps": Leaf("float", _PROP.max_speed_radps, 1.0, 5000.0, "rad/s"),
+    },
+    "linear": {k: Leaf("float", getattr(_LIN, k), -10.0, 10.0) for k in ("a11", "a12", "a21", "a22", "b1", "b2")},
+}
+
+SCHEMA: dict = {
+    "name": Leaf("str", ""),
+    "description": Leaf("str", ""),
+    "seed": Leaf("int", 0, 0, 2**32 - 1),
+    "vehicle": Leaf("str", "", doc="path of a vehicle file, relative to this file"),
+    "plant": PLANT_SCHEMA,
+    "environment": {
+        "current": {
+            "speed_mps": Leaf("float", 0.0, 0.0, 5.0, "m/s"),
+            "direction_deg": Leaf("float", 0.0, -360.0, 360.0, "deg", doc="towards, clockwise from north"),
+        },
+        "yaw_moment_Nm": Leaf("float", 0.0, -1e5, 1e5, "N·m"),
+    },
+    "home": {
+        "lat_deg": Leaf("float", 36.8030, -89.0, 89.0, "deg"),  # Monterey Bay, off Moss Landing
+        "lon_deg": Leaf("float", -121.8800, -180.0, 180.0, "deg"),
+    },
+    "initial": {
+        "heading_deg": Leaf("float", 0.0, -360.0, 360.0, "deg"),
+        "north_m": Leaf("float", 0.0, -1e6, 1e6, "m"),
+        "east_m": Leaf("float", 0.0, -1e6, 1e6, "m"),
+        "sway_mps": Leaf("float", 0.0, -3.0, 3.0, "m/s"),
+        "yaw_rate_dps": Leaf("float", 0.0, -30.0, 30.0, "deg/s"),
+        "rudder_deg": Leaf("float", 0.0, -45.0, 45.0, "deg"),
+    },
+    "duration_s": Leaf("float", None, 0.0, 1e7, "s", nullable=True, doc="run until the mission ends"),
+    "sensors": {
+        "nav": {
+            "heading_noise_deg": Leaf("float", 0.0, 0.0, 30.0, "deg", doc="white noise, 1σ"),
+            "yaw_rate_noise_dps": Leaf("float", 0.0, 0.0, 30.0, "deg/s"),
+            "velocity_noise_mps": Leaf("float", 0.0, 0.0, 2.0, "m/s"),
+            "position_noise_m": Leaf("float", 0.0, 0.0, 100.0, "m"),
+            "heading_bias_deg": Leaf("float", 0.0, -30.0, 30.0, "deg"),
+            "yaw_rate_bias_dps": Leaf("float", 0.0, -10.0, 10.0, "deg/s"),
+        },
+        "esc_status_rate_hz": Leaf("float", None, 10.0, 400.0, "Hz", nullable=True,
+                                   doc="the loop rate divided by the largest whole number that keeps it ≥ 10 Hz"),
+    },
+}
+
+ITEM_SCHEMAS = {
+    "heading": {
+        "heading_deg": Leaf("float", None, -360.0, 360.0, "deg"),
+        "hold_s": Leaf("float", None, 0.01, 1e6, "s"),
+    },
+}
+
+EVENT_SCHEMAS = {
+    "current": {
+        "speed_mps": Leaf("float", 0.0, 0.0, 5.0, "m/s"),
+        "direction_deg": Leaf("float", 0.0, -360.0, 360.0, "deg"),
+    },
+    "yaw_moment_Nm": Leaf("float", None, -1e5, 1e5, "N·m"),
+    "rudder_stuck_deg": Leaf("float", None, -45.0, 45.0, "deg", nullable=True, doc="free the rudder again"),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# The validated configuration
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SimEvent:
+    at_s: float
+    kind: str  # a key of EVENT_SCHEMAS
+    value: Any
+
+
+@dataclass(frozen=True)
+class InitialState:
+    heading_rad: float = 0.0
+    north_m: float = 0.0
+    east_m: float = 0.0
+    sway_mps: float = 0.0
+    yaw_rate_radps: float = 0.0
+    rudder_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    name: str
+    seed: int
+    plant: PlantParams
+    environment: Environment
+    home_lat_deg: float
+    home_lon_deg: float
+    initial: InitialState
+    params: Mapping[str, float | int]  # every firmware parameter's value (name → value)
+    mission: Mission
+    events: tuple[SimEvent, ...] = ()
+    duration_s: float | None = None
+    substeps: int = 1
+    nav_noise: NavNoise = NavNoise()
+    esc_status_rate_hz: float | None = None
+    sources: tuple[str, ...] = field(default=(), compare=False)
+
+    @property
+    def plant_name(self) -> str:
+        return self.plant.hull.name
+
+    @property
+    def mission_duration_s(self) -> float:
+        """Sum of the mission's leg times (the end of the run unless duration_s says otherwise)."""
+        return sum(getattr(i, "hold_s", 0.0) for i in self.mission.items)
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------------
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Parse one YAML file safely; a ConfigError on an unreadable file or a syntax error."""
+    p = Path(path)
+    try:
+        text = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read: {e.strerror or e}") from None
+    try:
+        text = text.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {e.start}); expected a YAML file") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ConfigError(f"{p}: YAML syntax error{where}: {problem}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: top level is {_show(data)}; expected a mapping of keys")
+    return data
+
+
+def _unknown(source: str, path: str, key: Any, known) -> ConfigError:
+    near = difflib.get_close_matches(str(key), [str(k) for k in known], n=1)
+    hint = f" (did you mean '{near[0]}'?)" if near else ""
+    where = f"{path}.{key}" if path else str(key)
+    allowed = ", ".join(str(k) for k in known)
+    return ConfigError(f"{source}: {where}: unknown key{hint}; allowed here: {allowed}")
+
+
+def _check_tree(data: Any, schema: dict, source: str, path: str) -> dict:
+    """Validate a (partial) mapping against a schema tree; returns the coerced values only."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: {path or 'top level'}: {_show(data)} is not allowed; expected a mapping")
+    out = {}
+    for key, value in data.items():
+        if key not in schema:
+            raise _unknown(source, path, key, schema)
+        spec = schema[key]
+        kp = f"{path}.{key}" if path else str(key)
+        if isinstance(spec, dict):
+            out[key] = _check_tree(value, spec, source, kp)
+        else:
+            try:
+                out[key] = spec.coerce(value)
+            except ValueError as e:
+                raise ConfigError(f"{source}: {kp}: {e}") from None
+    return out
+
+
+def _flatten(data: Any, source: str, path: str) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: {path}: {_show(data)} is not allowed; expected a mapping")
+    flat = {}
+    for k, v in data.items():
+        kp = f"{path}.{k}"
+        if isinstance(v, dict):
+            flat.update(_flatten(v, source, kp))
+        else:
+            flat[kp] = v
+    return flat
+
+
+def _check_autopilot(data: Any, source: str) -> dict[str, float | int]:
+    """`autopilot:` keys are the firmware parameters' yaml paths; returns {PARAM_NAME: value}."""
+    out = {}
+    for kp, value in _flatten(data, source, "autopilot").items():
+        rel = kp[len("autopilot."):]
+        p = BY_YAML.get(rel)
+        if p is None:
+            near = difflib.get_close_matches(rel, list(BY_YAML), n=1)
+            hint = f" (did you mean 'autopilot.{near[0]}'?)" if near else ""
+            raise ConfigError(f"{source}: {kp}: unknown key{hint}; see `auvemu params list` for the allowed keys")
+        try:
+            out[p.name] = p.coerce(value)
+        except ValueError as e:
+            raise ConfigError(f"{source}: {kp}: {e}") from None
+    return out
+
+
+def _check_list(data: Any, source: str, key: str) -> list:
+    if not isinstance(data, list):
+        raise ConfigError(f"{source}: {key}: {_show(data)} is not allowed; expected a list")
+    return data
+
+
+def _single_key(entry: Any, source: str, path: str, kinds: Mapping, extra: tuple = ()) -> tuple[str, Any]:
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{source}: {path}: {_show(entry)} is not allowed; expected a mapping")
+    keys = [k for k in entry if k not in extra]
+    for k in keys:
+        if k not in kinds:
+            raise _unknown(source, path, k, (*extra, *kinds))
+    if len(keys) != 1:
+        got = ", ".join(map(str, keys)) or "none"
+        raise ConfigError(f"{source}: {path}: needs exactly one of {', '.join(kinds)}; got {got}")
+    return keys[0], entry[keys[0]]
+
+
+def _check_items(data: Any, source: str) -> list[tuple[str, dict]]:
+    items = []
+    for i, entry in enumerate(_check_list(data, source, "items")):
+        path = f"items[{i}]"
+        kind, body = _single_key(entry, source, path, ITEM_SCHEMAS)
+        values = _check_tree(body, ITEM_SCHEMAS[kind], source, f"{path}.{kind}")
+        for k, leaf in ITEM_SCHEMAS[kind].items():
+            if k not in values:
+                if leaf.default is None and not leaf.nullable:
+                    raise ConfigError(f"{source}: {path}.{kind}.{k}: missing; expected {leaf.allowed()}")
+                values[k] = leaf.default
+        items.append((kind, values))
+    return items
+
+
+def _check_events(data: Any, source: str) -> list[SimEvent]:
+    events = []
+    at_leaf = Leaf("float", None, 0.0, 1e7, "s")
+    for i, entry in enumerate(_check_list(data, source, "events")):
+        path = f"events[{i}]"
+        kind, body = _single_key(entry, source, path, EVENT_SCHEMAS, extra=("at_s",))
+        if "at_s" not in entry:
+            raise ConfigError(f"{source}: {path}.at_s: missing; expected {at_leaf.allowed()}")
+        try:
+            at = at_leaf.coerce(entry["at_s"])
+        except ValueError as e:
+            raise ConfigError(f"{source}: {path}.at_s: {e}") from None
+        spec = EVENT_SCHEMAS[kind]
+        if isinstance(spec, dict):
+            value = {k: leaf.default for k, leaf in spec.items()}
+            value.update(_check_tree(body, spec, source, f"{path}.{kind}"))
+        else:
+            try:
+                value = spec.coerce(body)
+            except ValueError as e:
+                raise ConfigError(f"{source}: {path}.{kind}: {e}") from None
+        events.append(SimEvent(at, kind, value))
+    return events
+
+
+TOP_KEYS = (*SCHEMA, "autopilot", "items", "events")
+
+
+@dataclass
+class Layer:
+    """One validated file (or override set): schema values, parameter values, items, events."""
+
+    source: str
+    tree: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
+    items: list | None = None
+    events: list | None = None
+    base_dir: Path | None = None
+
+
+def check_layer(data: dict, source: str, base_dir: Path | None = None) -> Layer:
+    layer = Layer(source, base_dir=base_dir)
+    rest = {}
+    for key, value in data.items():
+        if key == "autopilot":
+            layer.params = _check_autopilot(value, source)
+        elif key == "items":
+            layer.items = _check_items(value, source)
+        elif key == "events":
+            layer.events = _check_events(value, source)
+        elif key in SCHEMA:
+            rest[key] = value
+        else:
+            raise _unknown(source, "", key, TOP_KEYS)
+    layer.tree = _check_tree(rest, SCHEMA, source, "")
+    return layer
+
+
+def load_layer(path: str | Path) -> Layer:
+    p = Path(path)
+    return check_layer(read_yaml(p), str(p), p.parent)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _defaults(schema: dict) -> dict:
+    return {k: _defaults(v) if isinstance(v, dict) else v.default for k, v in schema.items()}
+
+
+def assemble(layers: list[Layer]) -> SimConfig:
+    """Merge validated layers (later wins) over the embedded defaults into a SimConfig."""
+    # a vehicle file named by any layer is inserted just above the defaults
+    vehicle_layers = []
+    for layer in layers:
+        name = layer.tree.get("vehicle")
+        if name:
+            vpath = (layer.base_dir or Path.cwd()) / name
+            vl = load_layer(vpath)
+            if vl.items or vl.events or vl.tree.get("vehicle"):
+                raise ConfigError(f"{vpath}: a vehicle file holds plant and autopilot settings only")
+            vehicle_layers = [vl]
+    stack = vehicle_layers + layers
+    tree = _defaults(SCHEMA)
+    params: dict = {}
+    items: list = []
+    events: list = []
+    for layer in stack:
+        tree = _merge(tree, layer.tree)
+        params.update(layer.params)
+        if layer.items is not None:
+            items = layer.items
+        if layer.events is not None:
+            events = layer.events
+    sources = tuple(layer.source for layer in stack)
+    return _build(tree, params, items, events, sources, [(layer.source, layer.tree) for layer in stack])
+
+
+def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
+           layers_meta: list[tuple[str, dict]]) -> SimConfig:
+    pl = tree["plant"]
+    rud = pl["rudder"]
+    rudder = RudderParams(
+        limit_rad=math.radians(rud["limit_deg"]),
+        rate_limit_radps=math.inf if rud["rate_limit_dps"] is None else math.radians(rud["rate_limit_dps"]),
+        lag_s=rud["lag_s"],
+    )
+    prop = PropellerParams(lag_s=pl["propeller"]["lag_s"], max_speed_radps=pl["propeller"]["max_speed_radps"])
+    if pl["model"] == "linear":
+        hull = LinearHull(**pl["linear"], surge_speed_mps=pl["surge_speed_mps"])
+    else:
+        hull = NpsAuv2Hull(surge_speed_mps=pl["surge_speed_mps"])
+    env = tree["environment"]
+    environment = Environment(
+        env["current"]["speed_mps"], math.radians(env["current"]["direction_deg"]), env["yaw_moment_Nm"]
+    )
+    ini = tree["initial"]
+    initial = InitialState(
+        math.radians(ini["heading_deg"]), ini["north_m"], ini["east_m"], ini["sway_mps"],
+        math.radians(ini["yaw_rate_dps"]), math.radians(ini["rudder_deg"]),
+    )
+    # Every parameter's value: the table's defaults, except that the firmware's rudder travel,
+    # cruise speed and ESC full scale follow the vehicle unless set explicitly.
+    vehicle_derived = {
+        "RUD_LIMIT_DEG": min(45.0, rud["limit_deg"]),
+        "ESC_MAX_RADS": prop.max_speed_radps,
+        "SPD_CRUISE": pl["surge_speed_mps"],
+    }
+    params = {**{p.name: p.default for p in PARAMS}, **vehicle_derived, **params}
+    mission_items = tuple(
+        HeadingLeg(math.radians(v["heading_deg"]), v["hold_s"]) for kind, v in items if kind == "heading"
+    )
+    sens = tree["sensors"]
+    rate = int(params["LOOP_RATE_HZ"])
+    esc_rate = sens["esc_status_rate_hz"]
+    if esc_rate is not None and not _divides(esc_rate, rate):
+        src = _source_of(layers_meta, "sensors.esc_status_rate_hz")
+        hint = ", ".join(f"{rate / d:g}" for d in range(1, rate + 1) if rate % d == 0 and rate / d >= 10)
+        raise ConfigError(
+            f"{src}: sensors.esc_status_rate_hz: {esc_rate:g} does not divide the loop rate of {rate} Hz; "
+            f"allowed: {hint} Hz"
+        )
+    name = tree["name"] or (Path(sources[-1]).stem if sources and sources[-1].endswith((".yaml", ".yml")) else "default")
+    return SimConfig(
+        name=name,
+        seed=tree["seed"],
+        plant=PlantParams(hull=hull, rudder=rudder, propeller=prop),
+        environment=environment,
+        home_lat_deg=tree["home"]["lat_deg"],
+        home_lon_deg=tree["home"]["lon_deg"],
+        initial=initial,
+        params=params,
+        mission=Mission(mission_items, name),
+        events=tuple(sorted(events, key=lambda e: e.at_s)),
+        duration_s=tree["duration_s"],
+        substeps=pl["substeps"],
+        nav_noise=NavNoise(**sens["nav"]),
+        esc_status_rate_hz=esc_rate,
+        sources=sources,
+    )
+
+
+def _divides(task_rate_hz: float, base_rate_hz: int) -> bool:
+    d = base_rate_hz / task_rate_hz
+    return abs(d - round(d)) < 1e-9 and round(d) >= 1
+
+
+def _source_of(layers_meta: list[tuple[str, dict]], dotted: str) -> str:
+    """The last layer that set a dotted key (for error messages about merged values)."""
+    found = "configuration"
+    for source, tree in layers_meta:
+        node = tree
+        for k in dotted.split("."):
+            if not isinstance(node, dict) or k not in node:
+                break
+            node = node[k]
+        else:
+            found = source
+    return found
+
+
+def load(
+    config: str | Path | None = None,
+    mission: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> SimConfig:
+    """The configuration from optional config and mission files plus dotted-key overrides.
+
+    Overrides use the files' key paths, e.g. {"autopilot.controller": "smc_paper",
+    "plant.model": "linear", "autopilot.rate_hz": 100}.
+    """
+    layers = []
+    if config is not None:
+        layers.append(load_layer(config))
+    if mission is not None:
+        layers.append(load_layer(mission))
+    if overrides:
+        nested: dict = {}
+        for dotted, value in overrides.items():
+            node = nested
+            *head, last = dotted.split(".")
+            for k in head:
+                node = node.setdefault(k, {})
+            node[last] = value
+        layers.append(check_layer(nested, "command line"))
+    return assemble(layers)
+
+
+def param_keys() -> list[str]:
+    return [f"autopilot.{p.yaml}" for p in PARAMS]

@@ -1,0 +1,103 @@
+"""Control-quality metrics, one definition everywhere (tests, reports, benchmarks; DESIGN.md).
+
+For a heading leg with step Δ = ψd − ψ(0) and error e = ψ − ψd (angles wrapped to ±180°):
+
+    settling time (band b)  the last time |e| > b·|Δ| (0 if never); infinite (None) if still
+                            outside the band at the end of the leg. Reported for b = 2 % and 5 %.
+    overshoot               max(0, max over the leg of sign(Δ)·e) / |Δ|, in %
+    steady-state error      mean of e over the last 10 s of the leg, in degrees
+    rudder total variation  Σ |δ_k − δ_(k−1)| over the leg in degrees, from the rudder at the
+                            start of the leg
+    rudder HF power share   with the leg's mean removed, the share of the rudder signal's power
+                            (FFT) above 1 Hz
+    rudder max              max |δ| in degrees
+
+ψ is the plant's true heading; δ is the rudder the controller commands (identical to the rudder
+angle with an ideal actuator). For a leg without a step (Δ = 0) the relative metrics are None.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SSE_WINDOW_S = 10.0
+HF_CUTOFF_HZ = 1.0
+
+
+def _wrap_deg(x):
+    return (np.asarray(x) + 180.0) % 360.0 - 180.0
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
+    """Last time |err| > band, from t[0]; 0 if never; None if outside the band at the end."""
+    outside = np.abs(err) > band
+    if not outside.any():
+        return 0.0
+    if outside[-1]:
+        return None
+    last = int(np.nonzero(outside)[0][-1])
+    # the first sample back inside the band after the last excursion
+    return float(t[last + 1] - t[0])
+
+
+def hf_power_share(x: np.ndarray, rate_hz: float, cutoff_hz: float = HF_CUTOFF_HZ) -> float:
+    if len(x) < 2:
+        return 0.0
+    spec = np.abs(np.fft.rfft(x - np.mean(x))) ** 2
+    f = np.fft.rfftfreq(len(x), d=1.0 / rate_hz)
+    total = float(spec[1:].sum())
+    if total <= 0.0:
+        return 0.0
+    return float(spec[f > cutoff_hz].sum() / total)
+
+
+def leg_metrics(
+    t: np.ndarray,
+    heading_deg: np.ndarray,
+    setpoint_deg: float,
+    rudder_deg: np.ndarray,
+    rate_hz: float,
+    rudder_before_deg: float | None = None,
+) -> dict:
+    """Metrics of one heading leg; t, heading and rudder are the leg's samples."""
+    e = _wrap_deg(heading_deg - setpoint_deg)
+    step = float(_wrap_deg(setpoint_deg - heading_deg[0]))
+    start_rudder = rudder_deg[0] if rudder_before_deg is None else rudder_before_deg
+    tv = float(np.abs(np.diff(np.concatenate(([start_rudder], rudder_deg)))).sum())
+    window = t >= t[-1] - SSE_WINDOW_S + 1e-9
+    out = {
+        "heading_deg": float(setpoint_deg),
+        "step_deg": step,
+        "duration_s": float(t[-1] - t[0] + 1.0 / rate_hz),
+        "settling_time_2pct_s": None,
+        "settling_time_5pct_s": None,
+        "overshoot_pct": None,
+        "steady_state_error_deg": float(np.mean(e[window])),
+        "rudder_total_variation_deg": tv,
+        "rudder_max_deg": float(np.max(np.abs(rudder_deg))),
+        "rudder_hf_power_share": hf_power_share(rudder_deg, rate_hz),
+    }
+    if abs(step) > 1e-9:
+        out["settling_time_2pct_s"] = settling_time(t, e, 0.02 * abs(step))
+        out["settling_time_5pct_s"] = settling_time(t, e, 0.05 * abs(step))
+        out["overshoot_pct"] = max(0.0, float(np.max(math.copysign(1.0, step) * e))) / abs(step) * 100.0
+    return out
+
+
+def mission_legs(cols: dict, rate_hz: float, legs) -> list[dict]:
+    """Per-leg metrics from a run's log columns; `legs` are the mission's HeadingLeg items."""
+    item = cols["item"]
+    out = []
+    for i, leg in enumerate(legs):
+        idx = np.nonzero(item == i)[0]
+        if len(idx) == 0:
+            continue
+        before = cols["rudder_cmd_deg"][idx[0] - 1] if idx[0] > 0 else None
+        m = leg_metrics(
+            cols["t_s"][idx], cols["heading_deg"][idx], math.degrees(leg.heading_rad),
+            cols["rudder_cmd_deg"][idx], rate_hz, before,
+        )
+        out.append(m)
+    return out

@@ -1,0 +1,159 @@
+"""What a run shows a person: the summary table, the JSON report, the CSV log and the plots."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Sequence
+
+from bridge.sim import LOG_COLUMNS
+
+LEG_KEYS = (
+    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct",
+    "steady_state_error_deg", "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
+)
+
+
+class OutputError(OSError):
+    """An output file that cannot be written; carries a one-line message."""
+
+
+def leg_json(m: dict) -> dict:
+    return {k: m[k] for k in LEG_KEYS}
+
+
+def _fmt(x, unit: str, digits: int) -> str:
+    if x is None:
+        return "never"
+    return f"{x:.{digits}f}{unit}"
+
+
+def summary_lines(report: dict) -> list[str]:
+    loop = report["loop"]
+    rt = report["sim_time_s"] / report["wall_time_s"] if report["wall_time_s"] > 0 else math.inf
+    lines = [
+        f"mission     {report['mission']}",
+        f"plant       {report['plant']}",
+        f"controller  {report['controller']}",
+        f"loop        {loop['rate_hz']} Hz, {loop['ticks']} ticks, {loop['overruns']} overruns",
+        f"time        {report['sim_time_s']:.1f} s simulated in {report['wall_time_s']:.2f} s ({rt:,.0f}× real time)",
+        "",
+        "leg  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
+    ]
+    for i, m in enumerate(report["legs"], 1):
+        lines.append(
+            f"{i:>3}  {m['heading_deg']:>6.1f}°  {_fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
+            f"{_fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {_fmt(m['overshoot_pct'], ' %', 2):>9}  "
+            f"{m['steady_state_error_deg']:>8.4f}°  {m['rudder_total_variation_deg']:>8.2f}°  "
+            f"{m['rudder_max_deg']:>9.2f}°  {100 * m['rudder_hf_power_share']:>6.2f} %"
+        )
+    if not report["legs"]:
+        lines.append("  (no heading legs)")
+    return lines
+
+
+def write_csv(path: str | Path, rows: Sequence[tuple]) -> None:
+    """The full-rate log; floats in repr form so that equal runs give byte-identical files."""
+    p = Path(path)
+    tmp = p.with_name(p.name + ".tmp")
+    try:
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(LOG_COLUMNS)
+            for row in rows:
+                w.writerow([repr(x) if isinstance(x, float) else x for x in row])
+        tmp.replace(p)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{p}: cannot write the log: {e.strerror or e}") from None
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise OutputError("plotting needs matplotlib: pip install 'auvemu[plot]'") from None
+    return plt
+
+
+def _save(fig, path: str | Path) -> None:
+    p = Path(path)
+    try:
+        fig.savefig(p, dpi=110)
+    except OSError as e:
+        raise OutputError(f"{p}: cannot write the plot: {e.strerror or e}") from None
+
+
+def plot_run(path: str | Path, cols: dict, title: str) -> None:
+    """The quantities of the paper's Figures 5–9 against time, in one PNG."""
+    plt = _pyplot()
+    t = cols["t_s"]
+    fig, ax = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
+    ax[0].plot(t, cols["sway_mps"], color="tab:blue")
+    ax[0].set_ylabel("sway v [m/s]")
+    ax[0].set_title(f"{title}\n(paper Fig. 5–9: sway, yaw rate, heading, sliding surface, rudder)", fontsize=10)
+    ax[1].plot(t, cols["yaw_rate_dps"], color="tab:blue")
+    ax[1].set_ylabel("yaw rate r [°/s]")
+    ax[2].plot(t, cols["heading_deg"], label="heading ψ", color="tab:blue")
+    ax[2].plot(t, cols["setpoint_deg"], "--", label="setpoint ψd", color="tab:red")
+    ax[2].plot(t, cols["heading_ref_deg"], ":", label="controller reference", color="tab:green")
+    ax[2].set_ylabel("heading [°]")
+    ax[2].legend(loc="lower right", fontsize=8)
+    ax[3].plot(t, cols["s"], label="s", color="tab:blue")
+    ax[3].plot(t, cols["s_c"], label="s_c = ṡ + βs", color="tab:orange", alpha=0.7)
+    ax[3].set_ylabel("sliding surface")
+    ax[3].legend(loc="upper right", fontsize=8)
+    ax[4].plot(t, cols["rudder_cmd_deg"], label="command", color="tab:blue", lw=0.8)
+    ax[4].plot(t, cols["rudder_deg"], label="rudder angle", color="tab:orange", lw=0.8, alpha=0.8)
+    ax[4].set_ylabel("rudder δ [°]")
+    ax[4].set_xlabel("time [s]")
+    ax[4].legend(loc="upper right", fontsize=8)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_compare(path: str | Path, runs: list[tuple[str, dict, bool]], title: str) -> None:
+    """Heading and rudder of several controllers on one mission, overlaid.
+
+    `runs` are (label, log columns, chatters). The rudder axis is scaled to the runs that do not
+    chatter, so that a bang-bang rudder does not hide the others; the clipped runs say so.
+    """
+    import numpy as np
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    calm = [c["rudder_cmd_deg"] for _, c, chatters in runs if not chatters]
+    lim = 1.3 * max((float(np.percentile(np.abs(r), 99)) for r in calm if len(r)), default=0.0)
+    for label, cols, chatters in runs:
+        t = cols["t_s"]
+        ax[0].plot(t, cols["heading_deg"], label=label, lw=1)
+        rl = label
+        if chatters:
+            rl += " (chatters)"
+        if lim > 0 and len(t) and float(np.max(np.abs(cols["rudder_cmd_deg"]))) > lim:
+            rl += " (clipped)"
+        ax[1].plot(t, cols["rudder_cmd_deg"], label=rl, lw=0.5 if chatters else 1.0, alpha=0.5 if chatters else 0.9)
+        ax[2].plot(t, cols["s"], label=label, lw=1)
+    if lim > 0:
+        ax[1].set_ylim(-lim, lim)
+    ax[1].legend(fontsize=7, loc="upper right")
+    if runs:
+        ax[0].plot(runs[0][1]["t_s"], runs[0][1]["setpoint_deg"], "k--", lw=0.8, label="setpoint")
+    ax[0].set_ylabel("heading [°]")
+    ax[0].set_title(title, fontsize=10)
+    ax[0].legend(fontsize=8, loc="lower right")
+    ax[1].set_ylabel("rudder command [°]")
+    ax[2].set_ylabel("sliding variable s")
+    ax[2].set_xlabel("time [s]")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)

@@ -1,0 +1,48 @@
+"""Run a configured mission in lockstep and report on it (`auvemu mission`, `auvemu compare`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from autopilot.params import CONTROLLERS, SWITCHING
+from bridge.config import SimConfig
+from bridge.metrics import mission_legs
+from bridge.report import leg_json
+from bridge.sim import Simulation
+
+
+def controller_label(params) -> str:
+    name = CONTROLLERS[params["CTL_TYPE"]]
+    if name == "smc_paper":
+        return f"{name} ({SWITCHING[params['SMP_SWITCH']]})"
+    if name == "hosmc_paper":
+        return f"{name} ({SWITCHING[params['HSP_SWITCH']]})"
+    return name
+
+
+@dataclass
+class MissionRun:
+    report: dict
+    sim: Simulation
+    legs: list[dict]  # full metrics, including the step of each leg
+
+    @property
+    def columns(self) -> dict:
+        return self.sim.recorder.columns()
+
+
+def run_mission(cfg: SimConfig) -> MissionRun:
+    sim = Simulation(cfg)
+    sim.run_mission()
+    sched = sim.scheduler
+    legs = mission_legs(sim.recorder.columns(), sim.rate_hz, cfg.mission.items)
+    report = {
+        "mission": cfg.name,
+        "controller": controller_label(sim.params),
+        "plant": cfg.plant_name,
+        "sim_time_s": sched.now_s,
+        "wall_time_s": sched.wall_time_s,
+        "legs": [leg_json(m) for m in legs],
+        "loop": {"rate_hz": sim.rate_hz, "ticks": sched.tick, "overruns": sched.overruns},
+    }
+    return MissionRun(report, sim, legs)

@@ -1,0 +1,211 @@
+"""One emulated vehicle: plant, plant-side bus nodes, the bus, and the firmware, on one scheduler.
+
+Within a tick at simulated time t_k the tasks run in this order:
+
+    events      timed environment and fault events of the mission
+    sensors     the navigation sensor and the servo publish the state at t_k (the ESC at ≥ 10 Hz,
+                NodeStatus at 1 Hz)
+    control     the firmware reads the bus, estimates, steers, and sends its commands
+    node_status the firmware's own NodeStatus (1 Hz)
+    log         the state at t_k and what the firmware decided
+    actuators   the servo and the ESC take the commands sent in this tick
+    physics     the plant integrates from t_k to t_k+1 with them held (zero-order hold)
+
+so on the in-memory bus (and on python-can's virtual bus) a command acts in the tick it is
+computed: the bus adds no delay beyond the loop's own sample-and-hold.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+
+from autopilot.firmware import Firmware
+from autopilot.geo import LocalFrame
+from autopilot.messages import ArrayCommand, RawCommand
+from autopilot.modes import ModeId
+from autopilot.params import Params
+from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
+from bridge.config import SimConfig
+from bridge.memory_bus import MemoryBus
+from bridge.nodes import EscNode, NavNode, ServoNode
+from plant.environment import Environment
+from plant.vehicle import PlantInputs, PlantState, initial_state, step
+
+LOG_COLUMNS = (
+    "t_s", "heading_deg", "setpoint_deg", "heading_ref_deg", "sway_mps", "yaw_rate_dps", "surge_mps",
+    "rudder_cmd_deg", "rudder_deg", "s", "s_c", "north_m", "east_m", "prop_radps", "mode", "armed", "item",
+)
+
+
+@dataclass
+class Recorder:
+    """Full-rate log of the run, one row per tick (see LOG_COLUMNS)."""
+
+    rows: list[tuple] = field(default_factory=list)
+    enabled: bool = True
+
+    def columns(self):
+        import numpy as np
+
+        arr = np.array(self.rows, dtype=float) if self.rows else np.zeros((0, len(LOG_COLUMNS)))
+        return {name: arr[:, i] for i, name in enumerate(LOG_COLUMNS)}
+
+
+class PlantBoard:
+    """The plant and its servo, ESC and navigation nodes, sharing one bus connection."""
+
+    def __init__(self, cfg: SimConfig, port, params: Params, rate_hz: int, frame: LocalFrame) -> None:
+        self.cfg = cfg
+        self.port = port
+        self.rate_hz = rate_hz
+        self.dt = 1.0 / rate_hz
+        ap = int(params["CAN_NODE_ID"])
+        self.servo = ServoNode(int(params["CAN_SERVO_ID"]), limit_rad=cfg.plant.rudder.limit_rad, autopilot_node_id=ap)
+        self.esc = EscNode(int(params["CAN_ESC_ID"]), max_speed_radps=cfg.plant.propeller.max_speed_radps,
+                           autopilot_node_id=ap)
+        self.nav = NavNode(int(params["CAN_NAV_ID"]), frame=frame, noise=cfg.nav_noise,
+                           rng=random.Random(cfg.seed))
+        ini = cfg.initial
+        self.state: PlantState = initial_state(
+            cfg.plant, ini.heading_rad, ini.north_m, ini.east_m, ini.sway_mps, ini.yaw_rate_radps, ini.rudder_rad
+        )
+        self.env: Environment = cfg.environment
+        self.rudder_stuck_rad: float | None = None
+        self.esc.command_radps = self.state.prop
+        self.servo.command_rad = self.state.rudder
+        if cfg.esc_status_rate_hz is None:
+            self.esc_divisor = max(1, rate_hz // 10)  # the fastest rate ≥ 10 Hz that divides the loop
+        else:
+            self.esc_divisor = int(round(rate_hz / cfg.esc_status_rate_hz))
+
+    def tasks(self) -> tuple[list[Task], list[Task]]:
+        """(before the firmware, after the firmware)"""
+        r = self.rate_hz
+        before = [
+            Task("sensors", r, self._sensors),
+            Task("esc_status", r / self.esc_divisor, self._esc_status),
+            Task("node_statuses", 1, self._node_statuses),
+        ]
+        after = [Task("actuators", r, self._actuators), Task("physics", r, self._physics)]
+        return before, after
+
+    def _send(self, node, message) -> None:
+        if not node.silent:
+            self.port.send(message, node.node_id)
+
+    def _sensors(self, now_s: float) -> None:
+        now_us = int(round(now_s * 1e6))
+        if not self.nav.data_silent:
+            self._send(self.nav, self.nav.solution(self.state, self.env, now_us))
+        if not self.servo.data_silent:
+            self._send(self.servo, self.servo.status(self.state))
+
+    def _esc_status(self, now_s: float) -> None:
+        if not self.esc.data_silent:
+            self._send(self.esc, self.esc.status(self.state))
+
+    def _node_statuses(self, now_s: float) -> None:
+        for node in (self.servo, self.esc, self.nav):
+            self._send(node, node.node_status(now_s))
+
+    def _actuators(self, now_s: float) -> None:
+        for rx in self.port.receive():
+            m = rx.message
+            if isinstance(m, ArrayCommand) and not self.servo.silent:
+                self.servo.on_array_command(m, rx.source_node_id)
+            elif isinstance(m, RawCommand) and not self.esc.silent:
+                self.esc.on_raw_command(m, rx.source_node_id)
+
+    def _physics(self, now_s: float) -> None:
+        inputs = PlantInputs(self.servo.command_rad, self.esc.command_radps, self.rudder_stuck_rad)
+        n = self.cfg.substeps
+        h = self.dt / n
+        s = self.state
+        for _ in range(n):
+            s = step(s, inputs, self.cfg.plant, self.env, h)
+        self.state = s
+
+    def apply_event(self, kind: str, value) -> None:
+        if kind == "current":
+            self.env = Environment(value["speed_mps"], math.radians(value["direction_deg"]), self.env.yaw_moment_Nm)
+        elif kind == "yaw_moment_Nm":
+            self.env = Environment(self.env.current_speed_mps, self.env.current_direction_rad, value)
+        elif kind == "rudder_stuck_deg":
+            self.rudder_stuck_rad = None if value is None else math.radians(value)
+        else:  # the schema admits no other kind
+            raise ValueError(f"unknown event kind {kind!r}")
+
+
+class Simulation:
+    """Everything needed to run one vehicle in-process. `layers` says which bus carries the traffic."""
+
+    def __init__(self, cfg: SimConfig, *, clock: Clock | None = None, record: bool = True) -> None:
+        self.cfg = cfg
+        self.params = Params(values=cfg.params)
+        self.rate_hz = int(self.params["LOOP_RATE_HZ"])
+        self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
+        self.bus = MemoryBus()
+        self.layers = ("core",)
+        fw_port = self.bus.endpoint(int(self.params["CAN_NODE_ID"]))
+        board_port = self.bus.endpoint(None)
+        self.firmware = Firmware(self.params, fw_port, self.frame, mission=cfg.mission if cfg.mission.items else None)
+        self.board = PlantBoard(cfg, board_port, self.params, self.rate_hz, self.frame)
+        self.recorder = Recorder(enabled=record)
+        self._events = list(cfg.events)
+        self._autostart = False
+        before, after = self.board.tasks()
+        tasks = [Task("events", self.rate_hz, self._run_events), *before, *self.firmware.tasks(),
+                 Task("log", self.rate_hz, self._log), *after]
+        self.scheduler = Scheduler(self.rate_hz, tasks, clock or LockstepClock())
+
+    # ---- running ----------------------------------------------------------------------------
+    def start_mission(self) -> None:
+        """Arm and enter AUTO at the first tick where every node is healthy (mission start)."""
+        self._autostart = True
+
+    def _run_events(self, now_s: float) -> None:
+        self.bus.now_s = now_s
+        while self._events and self._events[0].at_s <= now_s + 1e-9:
+            ev = self._events.pop(0)
+            self.board.apply_event(ev.kind, ev.value)
+
+    def _log(self, now_s: float) -> None:
+        fw = self.firmware
+        if self._autostart and fw.health.all_ok and fw.status.est is not None and fw.status.est.valid:
+            # mission start happens between ticks: from the next control tick on
+            self._autostart = False
+            fw.arm(now_s)
+            fw.set_mode(ModeId.AUTO, now_s)
+        if not self.recorder.enabled:
+            return
+        s = self.board.state
+        st = fw.status
+        psi = s.psi
+        sp = st.setpoint_rad
+        sp_unwrapped = math.nan if sp is None else psi + _wrap(sp - psi)
+        ref_unwrapped = psi + _wrap(st.heading_ref_rad - psi)
+        self.recorder.rows.append((
+            now_s, math.degrees(psi), math.degrees(sp_unwrapped), math.degrees(ref_unwrapped), s.v,
+            math.degrees(s.r), s.u, math.degrees(st.rudder_cmd_rad), math.degrees(s.rudder), st.s, st.s_c,
+            s.north_m, s.east_m, s.prop, int(st.mode), int(st.armed),
+            st.mission_index if st.mode == ModeId.AUTO and st.armed else -1,
+        ))
+
+    def run_mission(self) -> None:
+        """Run the mission in lockstep from start to its end (or to duration_s)."""
+        self.start_mission()
+        duration = self.cfg.duration_s
+        if duration is None:
+            duration = self.cfg.mission_duration_s
+        # one tick to hear the nodes before the mission starts
+        self.scheduler.run(until_s=duration + 1.0 / self.rate_hz)
+
+    @property
+    def now_s(self) -> float:
+        return self.scheduler.now_s
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -1,0 +1,47 @@
+# The embedded default configuration, written out. Running with this file is the same as running
+# with none (a test checks it). Every key can be overridden by a mission file; see README.md and
+# `auvemu params list` for the autopilot parameters.
+
+vehicle: vehicles/nps_auv2.yaml   # plant and actuator settings, relative to this file
+
+home:                   # the north/east origin of the navigation solution
+  lat_deg: 36.8030      # Monterey Bay, off Moss Landing
+  lon_deg: -121.8800
+
+environment:
+  current: {speed_mps: 0.0, direction_deg: 0.0}   # flowing towards, clockwise from north
+  yaw_moment_Nm: 0.0
+
+sensors:
+  nav:                  # white noise (1σ) and constant bias on the navigation solution
+    heading_noise_deg: 0.0
+    yaw_rate_noise_dps: 0.0
+    velocity_noise_mps: 0.0
+    position_noise_m: 0.0
+    heading_bias_deg: 0.0
+    yaw_rate_bias_dps: 0.0
+  esc_status_rate_hz: null   # null: the fastest rate of at least 10 Hz that divides the loop rate
+
+initial: {heading_deg: 0.0, north_m: 0.0, east_m: 0.0, sway_mps: 0.0, yaw_rate_dps: 0.0, rudder_deg: 0.0}
+
+autopilot:
+  rate_hz: 50
+  controller: hosmc
+  design_model: {a11: -0.209, a12: -0.605, a21: -0.054, a22: -0.569, b1: 0.145, b2: -0.152}
+  surface: {h_v: 0.15, h_r: 1.65, h_psi: 1.0}
+  smc_paper: {k_v: 0.526, k_r: 0.162, k_psi: 4.3465, k_switch: 1.5, phi: 0.05, switching: sign}
+  hosmc_paper: {beta: 0.25, k_switch: 0.75, phi: 0.05, switching: sign}
+  hosmc:
+    reference_pole: 0.3
+    reference_wn: 0.475
+    reference_zeta: 0.6
+    reference_rate_dps: 5.0
+    sliding_pole: 1.0
+    beta: 1.0
+    k_switch: 0.3
+    phi: 0.02
+  estimator_gain: 1.0
+  # rudder_limit_deg, cruise_speed_mps and esc_full_scale_radps follow the vehicle unless set here
+  propeller_advance_m: 0.012
+  can: {node_id: 10, servo_node_id: 20, esc_node_id: 30, nav_node_id: 40}
+  failsafe: {missed_periods: 3, node_timeout_s: 3.0, node_loss_action: neutral}

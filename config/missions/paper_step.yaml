@@ -1,0 +1,15 @@
+# The paper's heading case (Sect. 4, Figures 5–9): a 2° step from ψ(0) = 0 on the linear model
+# (eq. 19), held for 60 s, with an ideal rudder (±30° travel, no rate limit, no lag).
+name: paper_step
+description: 2° heading step on the paper's linear model with an ideal rudder
+seed: 1
+plant:
+  model: linear
+  rudder: {limit_deg: 30, rate_limit_dps: null, lag_s: 0}
+autopilot:
+  rate_hz: 100
+  controller: hosmc_paper
+  hosmc_paper: {switching: sat}
+initial: {heading_deg: 0}
+items:
+  - heading: {heading_deg: 2, hold_s: 60}

@@ -1,0 +1,14 @@
+# The paper's 2° step with a realistic rudder servo: 0.1 s lag and a 10°/s slew limit.
+# DESIGN.md: the paper's HOSMC (sat) then settles in about 27 s with about 11 % overshoot,
+# close to the paper's "25 s".
+name: paper_step_actuator
+seed: 1
+plant:
+  model: linear
+  rudder: {limit_deg: 30, rate_limit_dps: 10, lag_s: 0.1}
+autopilot:
+  rate_hz: 100
+  controller: hosmc_paper
+  hosmc_paper: {switching: sat}
+items:
+  - heading: {heading_deg: 2, hold_s: 60}

@@ -1,0 +1,120 @@
+"""The `auvemu` command as a user runs it: JSON report, plot, CSV log, compare and bench."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import MISSIONS, ROOT
+
+LEG_KEYS = {
+    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct", "steady_state_error_deg",
+    "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
+}
+
+
+def auvemu(*args, check=True):
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", *map(str, args)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    if check:
+        assert r.returncode == 0, r.stderr
+    return r
+
+
+def test_mission_json_is_one_object_with_the_agreed_keys():
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--json")
+    report = json.loads(r.stdout)  # exactly one JSON document on stdout
+    assert set(report) == {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop"}
+    assert report["mission"] == "paper_step"
+    assert report["controller"] == "hosmc_paper (sat)"
+    assert report["plant"] == "linear"
+    assert set(report["loop"]) == {"rate_hz", "ticks", "overruns"}
+    assert report["loop"]["rate_hz"] == 100
+    assert report["sim_time_s"] == pytest.approx(60.01)
+    (leg,) = report["legs"]
+    assert set(leg) == LEG_KEYS
+    assert leg["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.3)
+
+
+def test_infinite_settling_time_is_null():
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--controller", "hosmc_paper", "--switching", "sign",
+               "--json")
+    leg = json.loads(r.stdout)["legs"][0]
+    assert leg["settling_time_2pct_s"] is None
+    assert "null" in r.stdout
+
+
+def test_overrides_from_the_command_line():
+    r = auvemu("mission", "paper_step", "--controller", "hosmc", "--plant", "nps_auv2", "--rate", "50", "--json")
+    report = json.loads(r.stdout)
+    assert (report["controller"], report["plant"], report["loop"]["rate_hz"]) == ("hosmc", "nps_auv2", 50)
+
+
+def test_plot_and_log(tmp_path):
+    png, log = tmp_path / "run.png", tmp_path / "run.csv"
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--plot", png, "--log", log)
+    assert "settle 2%" in r.stdout
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    rows = list(csv.DictReader(log.open()))
+    assert len(rows) == 6001  # the full-rate log: one row per 100 Hz tick
+    assert float(rows[-1]["heading_deg"]) == pytest.approx(2.0, abs=0.01)
+
+
+def test_same_mission_same_seed_same_csv(tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    noisy = tmp_path / "noisy.yaml"
+    noisy.write_text((MISSIONS / "paper_step.yaml").read_text() +
+                     "sensors:\n  nav: {heading_noise_deg: 0.05, yaw_rate_noise_dps: 0.02}\n")
+    auvemu("mission", noisy, "--log", a)
+    auvemu("mission", noisy, "--log", b)
+    assert a.read_bytes() == b.read_bytes()
+    c = tmp_path / "c.csv"
+    other = tmp_path / "other.yaml"
+    other.write_text(noisy.read_text().replace("seed: 1", "seed: 2"))
+    auvemu("mission", other, "--log", c)
+    assert c.read_bytes() != a.read_bytes()
+
+
+def test_compare_runs_every_controller(tmp_path):
+    png = tmp_path / "cmp.png"
+    r = auvemu("compare", MISSIONS / "paper_step.yaml", "--json", "--plot", png)
+    out = json.loads(r.stdout)
+    names = [run["controller"] for run in out["runs"]]
+    assert names == ["smc_paper (sign)", "smc_paper (sat)", "hosmc_paper (sign)", "hosmc_paper (sat)", "hosmc"]
+    tv = {run["controller"]: run["legs"][0]["rudder_total_variation_deg"] for run in out["runs"]}
+    assert tv["hosmc"] < tv["hosmc_paper (sat)"] < tv["smc_paper (sign)"] / 100
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bench_prints_json():
+    r = auvemu("bench", "--quick")
+    out = json.loads(r.stdout)
+    assert {"results", "machine"} <= set(out)
+    for res in out["results"]:
+        assert {"name", "plant", "layers", "rate_hz", "ticks", "ticks_per_s", "realtime_factor"} <= set(res)
+        assert res["ticks_per_s"] > 0 and res["realtime_factor"] == pytest.approx(res["ticks_per_s"] / 50, rel=0.01)
+    assert {r["plant"] for r in out["results"]} == {"linear", "nps_auv2"}
+
+
+def test_unwritable_output_is_a_one_line_error(tmp_path):
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", tmp_path / "no" / "such" / "dir.csv", check=False)
+    assert r.returncode == 2
+    assert r.stderr.startswith("auvemu: error: ") and r.stderr.count("\n") == 1
+    assert "cannot write the log" in r.stderr
+
+
+def test_missing_mission_is_a_one_line_error():
+    r = auvemu("mission", "no_such_mission", check=False)
+    assert r.returncode == 2
+    assert r.stderr == "auvemu: error: no_such_mission: no such mission file (also looked in config/missions/)\n"
+
+
+def test_help_lists_the_commands():
+    r = auvemu("--help")
+    for cmd in ("mission", "compare", "bench", "params"):
+        assert cmd in r.stdout
