@@ -113,6 +113,7 @@ class Firmware:
         self._needs_reset = True
         self._last_output = ControlOutput(0.0, 0.0, 0.0, 0.0)
         self._pending_mode: ModeId | None = None
+        self.autostart = False  # arm and run the mission at the first tick every node is healthy
         self.propeller_rpm = 0
         self.boot_s = 0.0
 
@@ -212,6 +213,10 @@ class Firmware:
                 self.event(now_s, "critical" if self.armed else "warning", f"{node} lost: {reason}")
         est = self.estimator.step(now_s)
 
+        if self.autostart and est.valid and self.health.all_ok:
+            self.autostart = False
+            if self.arm(now_s) is None and self.set_mode(ModeId.AUTO, now_s) is not None:
+                self.event(now_s, "warning", "Mission start refused: no mission loaded")
         if self._pending_mode is not None and est.valid:
             self._enter_mode(self._pending_mode, est, now_s)
             self._pending_mode = None
@@ -265,9 +270,10 @@ class Firmware:
     def _actuate(self, rudder_rad: float) -> None:
         unitless = rudder_rad / self.controller.rudder_limit_rad
         unitless = 1.0 if unitless > 1.0 else -1.0 if unitless < -1.0 else unitless
-        self.port.send(ArrayCommand((Command(RUDDER_ACTUATOR_ID, COMMAND_TYPE_UNITLESS, unitless),)))
         raw = self._cruise_raw if self.armed else 0
+        # the rudder command last: a plant that waits for it then has the propeller's too
         self.port.send(RawCommand((raw,)))
+        self.port.send(ArrayCommand((Command(RUDDER_ACTUATOR_ID, COMMAND_TYPE_UNITLESS, unitless),)))
         self.status.prop_cmd_radps = raw / ESC_RAW_MAX * self.params["ESC_MAX_RADS"]
 
     def _node_status(self, now_s: float) -> None:

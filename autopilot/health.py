@@ -40,16 +40,16 @@ class HealthMonitor:
     node_timeout_s: float
     changes: list[tuple[str, bool, str]] = field(default_factory=list)
 
+    def __post_init__(self) -> None:
+        self._roles = {n.node_id: n.role for n in self.nodes.values()}
+
     @classmethod
     def for_ids(cls, ids: dict[str, int], control_period_s: float, missed_periods: int, node_timeout_s: float):
         periods = {"rudder": control_period_s, "esc": max(ESC_STATUS_PERIOD_S, control_period_s), "nav": control_period_s}
         return cls({r: NodeState(r, ids[r], periods[r]) for r in ROLES}, missed_periods, node_timeout_s)
 
     def role_of(self, node_id: int) -> str | None:
-        for n in self.nodes.values():
-            if n.node_id == node_id:
-                return n.role
-        return None
+        return self._roles.get(node_id)
 
     def on_data(self, role: str, now_s: float) -> None:
         self.nodes[role].last_data_s = now_s

@@ -36,21 +36,26 @@ class Task:
 
 
 class Histogram:
-    """Log-bucketed histogram of non-negative durations, ~1 % resolution from 0.1 µs to 100 s.
+    """Histogram of non-negative durations in fixed memory, whatever the run length.
 
-    Fixed memory whatever the run length (a 24-hour soak records millions of samples).
+    Below 100 µs (where most task times fall) buckets are 0.1 µs wide and recording is one
+    multiplication; above, buckets grow geometrically by 1 % up to 100 s. A 24-hour soak records
+    millions of samples in the same few kilobytes.
     """
 
-    _MIN = 1e-7
+    _LINEAR_STEP = 1e-7
+    _LINEAR_N = 1000  # 0 .. 100 µs
+    _LINEAR_TOP = _LINEAR_STEP * _LINEAR_N
     _RATIO = 1.01
-    _NBUCKETS = int(math.log(1e9) / math.log(1.01)) + 2
-    _INV_MIN = 1.0 / _MIN
+    _LOG_N = int(math.log(1e6) / math.log(1.01)) + 2  # 100 µs .. 100 s
+    _INV_STEP = 1.0 / _LINEAR_STEP
+    _INV_TOP = 1.0 / _LINEAR_TOP
     _INV_LOG_RATIO = 1.0 / math.log(_RATIO)
 
     __slots__ = ("counts", "n", "total", "max")
 
     def __init__(self) -> None:
-        self.counts = [0] * self._NBUCKETS
+        self.counts = [0] * (self._LINEAR_N + self._LOG_N)
         self.n = 0
         self.total = 0.0
         self.max = 0.0
@@ -60,13 +65,18 @@ class Histogram:
         self.total += x
         if x > self.max:
             self.max = x
-        if x <= self._MIN:
-            i = 0
+        if x < self._LINEAR_TOP:
+            i = int(x * self._INV_STEP) if x > 0.0 else 0
         else:
-            i = int(math.log(x * self._INV_MIN) * self._INV_LOG_RATIO) + 1
-            if i >= self._NBUCKETS:
-                i = self._NBUCKETS - 1
+            i = self._LINEAR_N + int(math.log(x * self._INV_TOP) * self._INV_LOG_RATIO)
+            if i >= len(self.counts):
+                i = len(self.counts) - 1
         self.counts[i] += 1
+
+    def _upper_edge(self, i: int) -> float:
+        if i < self._LINEAR_N:
+            return (i + 1) * self._LINEAR_STEP
+        return self._LINEAR_TOP * self._RATIO ** (i - self._LINEAR_N + 1)
 
     def percentile(self, p: float) -> float:
         """Upper edge of the bucket holding the p-th percentile (0 < p ≤ 100); 0.0 if empty."""
@@ -77,8 +87,7 @@ class Histogram:
         for i, c in enumerate(self.counts):
             seen += c
             if seen >= rank:
-                edge = self._MIN * self._RATIO**i
-                return min(edge, self.max)
+                return min(self._upper_edge(i), self.max)
         return self.max
 
     @property

@@ -1,7 +1,10 @@
 """`auvemu bench`: lockstep speed of the emulator, layer by layer, as JSON.
 
 Each figure is the median of several runs of the same heading-step scenario (the default `hosmc`
-controller at 50 Hz). Layers: "core" is firmware + plant over the in-memory bus, without logging.
+controller at 50 Hz), without logging. Layers: "core" is firmware + plant over the in-memory bus;
+"bus" adds DroneCAN: every message serialised to frames on python-can's virtual bus and back,
+the whole message set of DESIGN.md at its rates. `codec_us_per_tick` compares our codec's
+encode and decode cost per tick with pydronecan's (when it is installed).
 The benchmark reads the wall clock only through the scheduler's own timing of its run.
 """
 
@@ -12,6 +15,8 @@ import platform
 import statistics
 
 from bridge import config
+from bridge.canbus import parse_bus_spec
+from bridge.dronecan.bench_codec import measure_codec
 from bridge.sim import Simulation
 
 BENCH_SIM_S = 60.0
@@ -45,11 +50,19 @@ def _scenario(plant: str, rate_hz: int) -> config.SimConfig:
     }, "bench scenario")])
 
 
+def _once(bus: str, plant: str, rate_hz: int, sim_s: float) -> tuple[int, float]:
+    with Simulation(_scenario(plant, rate_hz), record=False, bus=parse_bus_spec(bus)) as sim:
+        sim.start_mission()
+        sim.scheduler.run(until_s=sim_s)
+        return sim.scheduler.tick, sim.scheduler.wall_time_s
+
+
 def _core_once(plant: str, rate_hz: int, sim_s: float) -> tuple[int, float]:
-    sim = Simulation(_scenario(plant, rate_hz), record=False)
-    sim.start_mission()
-    sim.scheduler.run(until_s=sim_s)
-    return sim.scheduler.tick, sim.scheduler.wall_time_s
+    return _once("memory", plant, rate_hz, sim_s)
+
+
+def _bus_once(plant: str, rate_hz: int, sim_s: float) -> tuple[int, float]:
+    return _once("virtual", plant, rate_hz, sim_s)
 
 
 def measure(name: str, layers: list[str], plant: str, rate_hz: int, once, repeats: int, sim_s: float) -> dict:
@@ -74,8 +87,15 @@ def measure(name: str, layers: list[str], plant: str, rate_hz: int, once, repeat
 def run_bench(quick: bool = False, repeats: int = 5) -> dict:
     repeats = 1 if quick else max(1, repeats)
     sim_s = 5.0 if quick else BENCH_SIM_S
-    results = [
-        measure(f"core-{plant}", ["core"], plant, 50, _core_once, repeats, sim_s)
-        for plant in ("linear", "nps_auv2")
-    ]
-    return {"results": results, "machine": machine(), "statistic": "median", "sim_time_s": sim_s}
+    results = []
+    for layers, once in ((["core"], _core_once), (["core", "bus"], _bus_once)):
+        for plant in ("linear", "nps_auv2"):
+            results.append(measure("+".join(layers) + f"-{plant}", layers, plant, 50, once, repeats, sim_s))
+    codec = measure_codec(200 if quick else 2000)
+    return {
+        "results": results,
+        "codec_us_per_tick": {k: None if v is None else round(v, 1) for k, v in codec.items()},
+        "machine": machine(),
+        "statistic": "median",
+        "sim_time_s": sim_s,
+    }

@@ -49,13 +49,19 @@ def _overrides(args) -> dict:
     return ov
 
 
+def _bus(args):
+    from bridge.canbus import parse_bus_spec
+
+    return parse_bus_spec(args.can) if getattr(args, "can", None) else None
+
+
 def cmd_mission(args) -> int:
     from bridge import config
     from bridge.report import plot_run, summary_lines, write_csv
     from bridge.runner import run_mission
 
     cfg = config.load(config=args.config, mission=_mission_path(args.file), overrides=_overrides(args))
-    run = run_mission(cfg)
+    run = run_mission(cfg, can_log=args.can_log, bus=_bus(args))
     if args.log:
         write_csv(args.log, run.sim.recorder.rows)
     if args.plot:
@@ -64,7 +70,7 @@ def cmd_mission(args) -> int:
         print(json.dumps(run.report, allow_nan=False))
     else:
         print("\n".join(summary_lines(run.report)))
-        for label, path in (("log", args.log), ("plot", args.plot)):
+        for label, path in (("log", args.log), ("plot", args.plot), ("CAN log", args.can_log)):
             if path:
                 print(f"{label:<11} {path}")
     return 0
@@ -116,6 +122,59 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _clock(args):
+    from autopilot.scheduler import LockstepClock, WallClock
+
+    return LockstepClock() if args.lockstep else WallClock(args.speedup)
+
+
+def _split_config(args):
+    from bridge import config
+
+    mission = _mission_path(args.mission) if args.mission else None
+    return config.load(config=args.config, mission=mission, overrides=_overrides(args))
+
+
+def _duration(args, cfg) -> float:
+    if args.duration is not None:
+        return args.duration
+    if cfg.duration_s is not None:
+        return cfg.duration_s
+    if cfg.mission.items:
+        return cfg.mission_duration_s
+    raise UsageError("give --duration S, or a --mission with legs")
+
+
+def _run_split(cls, args, peer: str):
+    cfg = _split_config(args)
+    proc = cls(cfg, _bus(args) or cfg.bus, lockstep=args.lockstep, clock=_clock(args), can_log=args.can_log,
+               startup_wait_s=args.wait)
+    try:
+        proc.run(_duration(args, cfg))
+    except TimeoutError as e:
+        raise UsageError(f"lockstep: {e}; is `auvemu {peer} --lockstep` running on the same bus?") from None
+    return proc
+
+
+def cmd_plant(args) -> int:
+    from bridge.report import write_csv
+    from bridge.split import PlantProcess
+
+    proc = _run_split(PlantProcess, args, "autopilot")
+    if args.log:
+        write_csv(args.log, proc.recorder.rows)
+    print(json.dumps(proc.report(), allow_nan=False, indent=None if args.json else 2))
+    return 0
+
+
+def cmd_autopilot(args) -> int:
+    from bridge.split import AutopilotProcess
+
+    proc = _run_split(AutopilotProcess, args, "plant")
+    print(json.dumps(proc.report(), allow_nan=False, indent=None if args.json else 2))
+    return 0
+
+
 def cmd_bench(args) -> int:
     from bridge.bench import run_bench
 
@@ -154,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     m.add_argument("--plot", metavar="PNG", help="write the paper's Figures 5-9 quantities to a PNG")
     m.add_argument("--log", metavar="CSV", help="write the full-rate log")
+    _can_options(m)
     m.set_defaults(func=cmd_mission)
 
     c = sub.add_parser("compare", help="run every controller on one mission, side by side")
@@ -164,6 +224,30 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true")
     c.add_argument("--plot", metavar="PNG", help="overlay the runs in one figure")
     c.set_defaults(func=cmd_compare)
+
+    for name, func, text in (
+        ("plant", cmd_plant, "run the plant and its servo, ESC and navigation nodes on a CAN bus"),
+        ("autopilot", cmd_autopilot, "run the firmware on a CAN bus"),
+    ):
+        sp = sub.add_parser(name, help=text, description=text + ". See README: 'Two processes over one bus'.")
+        sp.add_argument("--mission", metavar="FILE", help="mission file (both processes should load the same)")
+        sp.add_argument("--config", metavar="FILE")
+        sp.add_argument("--controller", choices=sorted(REGISTRY), help=argparse.SUPPRESS)
+        sp.add_argument("--switching", choices=("sign", "sat"), help=argparse.SUPPRESS)
+        sp.add_argument("--plant", choices=("linear", "nps_auv2"), help="override the plant model")
+        sp.add_argument("--rate", type=int, metavar="HZ", help="control loop rate (10-400 Hz)")
+        pace = sp.add_mutually_exclusive_group()
+        pace.add_argument("--lockstep", action="store_true",
+                          help="plant and autopilot advance tick by tick together (plant is the time master)")
+        pace.add_argument("--speedup", type=float, default=1.0, metavar="X", help="wall-clock pacing, X× real time")
+        sp.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the mission's)")
+        sp.add_argument("--wait", type=float, default=30.0, metavar="S",
+                        help="lockstep: how long to wait for the other process at start (default 30)")
+        sp.add_argument("--json", action="store_true", help="one-line JSON report")
+        if name == "plant":
+            sp.add_argument("--log", metavar="CSV", help="write the plant's full-rate log")
+        _can_options(sp, required=True)
+        sp.set_defaults(func=func)
 
     b = sub.add_parser("bench", help="measure lockstep speed; prints JSON")
     b.add_argument("--quick", action="store_true", help="fewer, shorter runs (for smoke tests)")
@@ -177,7 +261,16 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _can_options(p: argparse.ArgumentParser, required: bool = False) -> None:
+    p.add_argument("--can", metavar="INTERFACE:CHANNEL", required=required,
+                   help="the CAN bus: virtual[:NAME] (in-process), remote:ws://127.0.0.1:PORT/ (python-can-remote), "
+                        "socketcan:can0, slcan:/dev/ttyACM0, or memory (no CAN framing); default: the configuration's")
+    p.add_argument("--can-log", metavar="FILE", help="write every frame (.log candump, .asc, .blf or .csv); "
+                                                   "timestamps are simulated time")
+
+
 def main(argv: list[str] | None = None) -> int:
+    from bridge.canbus import BusSpecError
     from bridge.config import ConfigError
     from bridge.report import OutputError
 
@@ -188,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return args.func(args)
-    except (ConfigError, UsageError, OutputError) as e:
+    except (ConfigError, UsageError, OutputError, BusSpecError) as e:
         print(f"auvemu: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

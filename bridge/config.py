@@ -24,6 +24,7 @@ from plant.environment import Environment
 from plant.linear import LinearHull
 from plant.nps_auv2 import NpsAuv2Hull
 from plant.vehicle import PlantParams
+from bridge.canbus import BusSpec, BusSpecError, parse_bus_spec
 from bridge.nodes import NavNoise
 
 
@@ -168,6 +169,12 @@ SCHEMA: dict = {
         "esc_status_rate_hz": Leaf("float", None, 10.0, 400.0, "Hz", nullable=True,
                                    doc="the loop rate divided by the largest whole number that keeps it ≥ 10 Hz"),
     },
+    "bus": {
+        "interface": Leaf("str", "virtual", doc="memory, or a python-can interface: virtual, remote, socketcan, ..."),
+        "channel": Leaf("str", None, nullable=True, doc="virtual: a private channel; others need one"),
+        "wait_s": Leaf("float", 2.0, 0.01, 600.0, "s",
+                       doc="lockstep over an asynchronous bus: longest wall-clock wait for the peer each tick"),
+    },
 }
 
 ITEM_SCHEMAS = {
@@ -177,7 +184,18 @@ ITEM_SCHEMAS = {
     },
 }
 
+NODE_NAMES = ("servo", "esc", "nav")
+HEALTH_NAMES = ("ok", "warning", "error", "critical")
+
 EVENT_SCHEMAS = {
+    "node": {
+        "name": Leaf("choice", None, choices=NODE_NAMES),
+        "silent": Leaf("bool", None, nullable=True, doc="unchanged"),
+        "data_silent": Leaf("bool", None, nullable=True, doc="unchanged"),
+        "status_silent": Leaf("bool", None, nullable=True, doc="unchanged"),
+        "health": Leaf("choice", None, choices=HEALTH_NAMES, nullable=True, doc="unchanged"),
+        "frozen": Leaf("bool", None, nullable=True, doc="unchanged"),
+    },
     "current": {
         "speed_mps": Leaf("float", 0.0, 0.0, 5.0, "m/s"),
         "direction_deg": Leaf("float", 0.0, -360.0, 360.0, "deg"),
@@ -225,6 +243,8 @@ class SimConfig:
     substeps: int = 1
     nav_noise: NavNoise = NavNoise()
     esc_status_rate_hz: float | None = None
+    bus: BusSpec = BusSpec("virtual")
+    bus_wait_s: float = 2.0
     sources: tuple[str, ...] = field(default=(), compare=False)
 
     @property
@@ -375,6 +395,9 @@ def _check_events(data: Any, source: str) -> list[SimEvent]:
         if isinstance(spec, dict):
             value = {k: leaf.default for k, leaf in spec.items()}
             value.update(_check_tree(body, spec, source, f"{path}.{kind}"))
+            for k, leaf in spec.items():
+                if value[k] is None and leaf.default is None and not leaf.nullable:
+                    raise ConfigError(f"{source}: {path}.{kind}.{k}: missing; expected {leaf.allowed()}")
         else:
             try:
                 value = spec.coerce(body)
@@ -521,8 +544,19 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
         substeps=pl["substeps"],
         nav_noise=NavNoise(**sens["nav"]),
         esc_status_rate_hz=esc_rate,
+        bus=_bus_spec(tree["bus"], layers_meta),
+        bus_wait_s=tree["bus"]["wait_s"],
         sources=sources,
     )
+
+
+def _bus_spec(bus: dict, layers_meta) -> BusSpec:
+    text = bus["interface"] if bus["channel"] is None else f"{bus['interface']}:{bus['channel']}"
+    try:
+        return parse_bus_spec(text)
+    except BusSpecError as e:
+        src = _source_of(layers_meta, "bus.interface")
+        raise ConfigError(f"{src}: bus: {str(e).removeprefix('--can ')}") from None
 
 
 def _divides(task_rate_hz: float, base_rate_hz: int) -> bool:

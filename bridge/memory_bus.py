@@ -16,7 +16,6 @@ from autopilot.messages import BusMessage, Received
 class MemoryBus:
     def __init__(self) -> None:
         self._endpoints: list[MemoryEndpoint] = []
-        self.now_s = 0.0  # stamped on delivered messages; the simulation keeps it current
 
     def endpoint(self, node_id: int | None = None) -> "MemoryEndpoint":
         ep = MemoryEndpoint(self, node_id)
@@ -35,6 +34,7 @@ class MemoryEndpoint:
     def __init__(self, bus: MemoryBus, node_id: int | None) -> None:
         self._bus = bus
         self.node_id = node_id
+        self.now_s = 0.0  # stamped on sent messages; the owner keeps it current
         self._queue: deque[Received] = deque()
         self.sent = 0
 
@@ -43,7 +43,7 @@ class MemoryEndpoint:
         if src is None:
             raise ValueError("memory bus: a message needs a source node ID")
         self.sent += 1
-        self._bus._deliver(self, Received(src, message, self._bus.now_s))
+        self._bus._deliver(self, Received(src, message, self.now_s))
 
     def receive(self) -> list[Received]:
         q = self._queue

@@ -40,6 +40,7 @@ class EmulatedNode:
     mode: int = MODE_OPERATIONAL
     silent: bool = False  # fault injection: sends nothing at all
     data_silent: bool = False  # fault injection: NodeStatus only, no data messages
+    status_silent: bool = False  # fault injection: data only, no NodeStatus
     boot_s: float = 0.0
 
     def node_status(self, now_s: float) -> NodeStatus:

@@ -31,9 +31,9 @@ class MissionRun:
         return self.sim.recorder.columns()
 
 
-def run_mission(cfg: SimConfig) -> MissionRun:
-    sim = Simulation(cfg)
-    sim.run_mission()
+def run_mission(cfg: SimConfig, *, can_log: str | None = None, bus=None) -> MissionRun:
+    with Simulation(cfg, can_log=can_log, bus=bus) as sim:
+        sim.run_mission()
     sched = sim.scheduler
     legs = mission_legs(sim.recorder.columns(), sim.rate_hz, cfg.mission.items)
     report = {

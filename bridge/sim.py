@@ -23,15 +23,27 @@ from dataclasses import dataclass, field
 
 from autopilot.firmware import Firmware
 from autopilot.geo import LocalFrame
-from autopilot.messages import ArrayCommand, RawCommand
+from autopilot.messages import (
+    ActuatorStatus,
+    ArrayCommand,
+    EscStatus,
+    GlobalNavigationSolution,
+    NodeStatus,
+    RawCommand,
+)
 from autopilot.modes import ModeId
 from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
-from bridge.config import SimConfig
+from bridge.config import HEALTH_NAMES, SimConfig
+from bridge.canbus import BusSpec, BusSpecError, FrameLog, open_bus, private_channel
+from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.memory_bus import MemoryBus
 from bridge.nodes import EscNode, NavNode, ServoNode
 from plant.environment import Environment
 from plant.vehicle import PlantInputs, PlantState, initial_state, step
+
+FIRMWARE_RX = {ActuatorStatus, EscStatus, GlobalNavigationSolution, NodeStatus}
+BOARD_RX = {ArrayCommand, RawCommand, NodeStatus}
 
 LOG_COLUMNS = (
     "t_s", "heading_deg", "setpoint_deg", "heading_ref_deg", "sway_mps", "yaw_rate_dps", "surge_mps",
@@ -83,10 +95,11 @@ class PlantBoard:
     def tasks(self) -> tuple[list[Task], list[Task]]:
         """(before the firmware, after the firmware)"""
         r = self.rate_hz
+        # the navigation solution goes last: a peer that waits for it has then had the rest
         before = [
-            Task("sensors", r, self._sensors),
-            Task("esc_status", r / self.esc_divisor, self._esc_status),
             Task("node_statuses", 1, self._node_statuses),
+            Task("esc_status", r / self.esc_divisor, self._esc_status),
+            Task("sensors", r, self._sensors),
         ]
         after = [Task("actuators", r, self._actuators), Task("physics", r, self._physics)]
         return before, after
@@ -97,10 +110,10 @@ class PlantBoard:
 
     def _sensors(self, now_s: float) -> None:
         now_us = int(round(now_s * 1e6))
-        if not self.nav.data_silent:
-            self._send(self.nav, self.nav.solution(self.state, self.env, now_us))
         if not self.servo.data_silent:
             self._send(self.servo, self.servo.status(self.state))
+        if not self.nav.data_silent:
+            self._send(self.nav, self.nav.solution(self.state, self.env, now_us))
 
     def _esc_status(self, now_s: float) -> None:
         if not self.esc.data_silent:
@@ -108,7 +121,8 @@ class PlantBoard:
 
     def _node_statuses(self, now_s: float) -> None:
         for node in (self.servo, self.esc, self.nav):
-            self._send(node, node.node_status(now_s))
+            if not node.status_silent:
+                self._send(node, node.node_status(now_s))
 
     def _actuators(self, now_s: float) -> None:
         for rx in self.port.receive():
@@ -134,50 +148,101 @@ class PlantBoard:
             self.env = Environment(self.env.current_speed_mps, self.env.current_direction_rad, value)
         elif kind == "rudder_stuck_deg":
             self.rudder_stuck_rad = None if value is None else math.radians(value)
+        elif kind == "node":
+            node = {"servo": self.servo, "esc": self.esc, "nav": self.nav}[value["name"]]
+            if value["silent"] is not None:
+                node.silent = value["silent"]
+            if value["data_silent"] is not None:
+                node.data_silent = value["data_silent"]
+            if value["status_silent"] is not None:
+                node.status_silent = value["status_silent"]
+            if value["health"] is not None:
+                node.health = HEALTH_NAMES.index(value["health"])
+            if value["frozen"] is not None and node is self.nav:
+                self.nav.frozen = self.nav.solution(self.state, self.env, 0) if value["frozen"] else None
         else:  # the schema admits no other kind
             raise ValueError(f"unknown event kind {kind!r}")
 
 
 class Simulation:
-    """Everything needed to run one vehicle in-process. `layers` says which bus carries the traffic."""
+    """Everything needed to run one vehicle in-process, on the bus the configuration names.
 
-    def __init__(self, cfg: SimConfig, *, clock: Clock | None = None, record: bool = True) -> None:
+    `layers` is ("core",) on the in-memory bus and ("core", "bus") on a CAN bus, where every
+    message is serialised to DroneCAN frames and back. Use as a context manager, or call close(),
+    to shut the buses down and flush a frame log.
+    """
+
+    def __init__(
+        self, cfg: SimConfig, *, clock: Clock | None = None, record: bool = True, can_log: str | None = None,
+        bus: BusSpec | None = None,
+    ) -> None:
         self.cfg = cfg
         self.params = Params(values=cfg.params)
         self.rate_hz = int(self.params["LOOP_RATE_HZ"])
         self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
-        self.bus = MemoryBus()
-        self.layers = ("core",)
-        fw_port = self.bus.endpoint(int(self.params["CAN_NODE_ID"]))
-        board_port = self.bus.endpoint(None)
+        self.bus_spec = bus or cfg.bus
+        self.frame_log = FrameLog(can_log) if can_log else None
+        self._ports: list = []
+        ap_id = int(self.params["CAN_NODE_ID"])
+        if self.bus_spec.in_memory:
+            if self.frame_log:
+                raise BusSpecError("--can-log needs a CAN bus; the memory bus has no frames")
+            mem = MemoryBus()
+            fw_port, board_port = mem.endpoint(ap_id), mem.endpoint(None)
+            self.layers = ("core",)
+            self.can_channel = None
+        else:
+            self.can_channel = self.bus_spec.channel or private_channel()
+            ch = self.can_channel
+            fw_port = CanPort(open_bus(self.bus_spec, ch), ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch)
+            board_port = CanPort(open_bus(self.bus_spec, ch), None, BOARD_RX, channel=ch)
+            self._ports = [fw_port, board_port]
+            for port in self._ports:
+                port.frame_cap = max(64, int(2 * LINE_RATE_FRAMES_PER_S / self.rate_hz))
+            if not self.bus_spec.synchronous:
+                # lockstep over an asynchronous bus: each side waits for the other's message of this tick
+                nav_id, servo_id = int(self.params["CAN_NAV_ID"]), int(self.params["CAN_SERVO_ID"])
+                fw_port.gate = lambda rx: rx.source_node_id == nav_id and type(rx.message) is GlobalNavigationSolution
+                board_port.gate = lambda rx: rx.source_node_id == ap_id and type(rx.message) is ArrayCommand
+                fw_port.gate_wait_s = board_port.gate_wait_s = cfg.bus_wait_s
+            self.layers = ("core", "bus")
+        self._clocked = [fw_port, board_port]
         self.firmware = Firmware(self.params, fw_port, self.frame, mission=cfg.mission if cfg.mission.items else None)
         self.board = PlantBoard(cfg, board_port, self.params, self.rate_hz, self.frame)
         self.recorder = Recorder(enabled=record)
         self._events = list(cfg.events)
-        self._autostart = False
         before, after = self.board.tasks()
         tasks = [Task("events", self.rate_hz, self._run_events), *before, *self.firmware.tasks(),
                  Task("log", self.rate_hz, self._log), *after]
         self.scheduler = Scheduler(self.rate_hz, tasks, clock or LockstepClock())
 
+    def close(self) -> None:
+        for port in self._ports:
+            port.close()
+        self._ports = []
+        if self.frame_log:
+            self.frame_log.close()
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     # ---- running ----------------------------------------------------------------------------
     def start_mission(self) -> None:
         """Arm and enter AUTO at the first tick where every node is healthy (mission start)."""
-        self._autostart = True
+        self.firmware.autostart = True
 
     def _run_events(self, now_s: float) -> None:
-        self.bus.now_s = now_s
+        for port in self._clocked:
+            port.now_s = now_s
         while self._events and self._events[0].at_s <= now_s + 1e-9:
             ev = self._events.pop(0)
             self.board.apply_event(ev.kind, ev.value)
 
     def _log(self, now_s: float) -> None:
         fw = self.firmware
-        if self._autostart and fw.health.all_ok and fw.status.est is not None and fw.status.est.valid:
-            # mission start happens between ticks: from the next control tick on
-            self._autostart = False
-            fw.arm(now_s)
-            fw.set_mode(ModeId.AUTO, now_s)
         if not self.recorder.enabled:
             return
         s = self.board.state
@@ -199,8 +264,7 @@ class Simulation:
         duration = self.cfg.duration_s
         if duration is None:
             duration = self.cfg.mission_duration_s
-        # one tick to hear the nodes before the mission starts
-        self.scheduler.run(until_s=duration + 1.0 / self.rate_hz)
+        self.scheduler.run(until_s=duration)
 
     @property
     def now_s(self) -> float:

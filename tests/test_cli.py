@@ -34,7 +34,7 @@ def test_mission_json_is_one_object_with_the_agreed_keys():
     assert report["plant"] == "linear"
     assert set(report["loop"]) == {"rate_hz", "ticks", "overruns"}
     assert report["loop"]["rate_hz"] == 100
-    assert report["sim_time_s"] == pytest.approx(60.01)
+    assert report["sim_time_s"] == pytest.approx(60.0)
     (leg,) = report["legs"]
     assert set(leg) == LEG_KEYS
     assert leg["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.3)
@@ -61,7 +61,7 @@ def test_plot_and_log(tmp_path):
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
     rows = list(csv.DictReader(log.open()))
-    assert len(rows) == 6001  # the full-rate log: one row per 100 Hz tick
+    assert len(rows) == 6000  # the full-rate log: one row per 100 Hz tick
     assert float(rows[-1]["heading_deg"]) == pytest.approx(2.0, abs=0.01)
 
 

@@ -87,11 +87,13 @@ CORNERS = list(itertools.product((-1, 1), repeat=6))
 @pytest.mark.parametrize("rate", RATES)
 def test_hosmc_robust_to_30pct_model_error_and_disturbance(rate):
     """All 64 corners of ±30 % on A11, A12, A21, A22, B1, B2 of the plant (the controller keeps the
-    nominal design model), each with a constant 0.0053 rad/s² yaw disturbance."""
+    nominal design model), each with a constant 0.0053 rad/s² yaw disturbance. Run on the in-memory
+    bus (the "core" layer) for speed; test_bus_layer checks that the bus does not change results."""
     worst = {"settle": 0.0, "sse": 0.0, "tv": 0.0}
     for corner in CORNERS:
         ov = {f"plant__linear__{k}": v * (1 + 0.3 * s) for (k, v), s in zip(PAPER_COEFFS.items(), corner)}
-        m = leg(autopilot__controller="hosmc", autopilot__rate_hz=rate, environment__yaw_moment_Nm=DISTURBANCE_NM, **ov)
+        m = leg(autopilot__controller="hosmc", autopilot__rate_hz=rate, environment__yaw_moment_Nm=DISTURBANCE_NM,
+                bus__interface="memory", **ov)
         assert m["settling_time_2pct_s"] is not None, corner
         worst["settle"] = max(worst["settle"], m["settling_time_2pct_s"])
         worst["sse"] = max(worst["sse"], abs(m["steady_state_error_deg"]))

@@ -1,0 +1,230 @@
+"""A DroneCAN node's port on a python-can bus: decoded messages in, frames out, and back.
+
+The firmware's CAN port and the plant board's share this class. `send` serialises a message
+(bridge/dronecan/dsdl.py), frames it with the node's transfer-ID counter and writes the frames to
+the bus stamped with simulated time; `receive` drains the bus, reassembles transfers per source,
+decodes them and returns `Received` messages. Nothing that arrives — a corrupted frame, an
+unknown data type, a foreign node, a flood — raises or stops the caller: it is dropped and
+counted in `counters`.
+
+Lockstep across a bus that does not deliver synchronously (another process, a real interface):
+`receive(until=...)` keeps reading, waiting up to `wait_s` of wall time inside python-can's
+`recv(timeout)`, until a message the caller names has arrived (the autopilot waits for this
+tick's navigation solution, the plant for this tick's rudder command).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import can
+
+from autopilot.messages import (
+    ActuatorStatus,
+    ArrayCommand,
+    EscStatus,
+    GlobalNavigationSolution,
+    NodeStatus,
+    RawCommand,
+    Received,
+)
+from bridge.dronecan.dsdl import BY_DTID, BY_TYPE, DecodeError
+from bridge.dronecan.transport import Reassembler, TransferIdCounter, encode_transfer
+
+# libcanard's priority levels: 0 highest … 31 lowest
+PRIORITY_HIGH, PRIORITY_MEDIUM, PRIORITY_LOW = 8, 16, 24
+PRIORITY = {
+    ArrayCommand: PRIORITY_HIGH,
+    RawCommand: PRIORITY_HIGH,
+    ActuatorStatus: PRIORITY_MEDIUM,
+    EscStatus: PRIORITY_MEDIUM,
+    GlobalNavigationSolution: PRIORITY_MEDIUM,
+    NodeStatus: PRIORITY_LOW,
+}
+SIGNATURES = {c.dtid: c.signature for c in BY_DTID.values()}
+_DECODERS = {c.dtid: c.decode for c in BY_DTID.values()}
+
+# Classic CAN at 1 Mbit/s carries at most ~7 700 extended frames per second (≈ 130 bits each);
+# a receive call reads at most this many seconds' worth, so a flood cannot stall the loop.
+LINE_RATE_FRAMES_PER_S = 7_700
+
+
+class Frame(can.Message):
+    """A classic-CAN extended data frame, built and copied without can.Message's generic paths.
+
+    python-can's virtual bus deep-copies every frame once for each other bus on the channel, and
+    `can.Message.__deepcopy__` spends most of its 5 µs copying the data bytearray through the
+    `copy` module; `can.Message.__init__` validates arguments we construct correctly by design.
+    `Frame.data_frame` and `__deepcopy__` set the same slots directly (≈ 0.5 µs each, measured on
+    CPython 3.11). tests/test_dronecan_port.py checks both against can.Message.
+    """
+
+    __slots__ = ()
+
+    @classmethod
+    def data_frame(cls, timestamp: float, arbitration_id: int, data: bytes | bytearray, channel=None) -> "Frame":
+        """A frame to transmit (is_rx False)."""
+        f = object.__new__(cls)
+        f.timestamp = timestamp
+        f.arbitration_id = arbitration_id
+        f.is_extended_id = True
+        f.is_remote_frame = False
+        f.is_error_frame = False
+        f.channel = channel
+        f.dlc = len(data)
+        f.data = bytearray(data)
+        f.is_fd = False
+        f.is_rx = False
+        f.bitrate_switch = False
+        f.error_state_indicator = False
+        return f
+
+    def __deepcopy__(self, memo) -> "Frame":
+        f = object.__new__(Frame)
+        f.timestamp = self.timestamp
+        f.arbitration_id = self.arbitration_id
+        f.is_extended_id = self.is_extended_id
+        f.is_remote_frame = self.is_remote_frame
+        f.is_error_frame = self.is_error_frame
+        f.channel = self.channel
+        f.dlc = self.dlc
+        f.data = bytearray(self.data)
+        f.is_fd = self.is_fd
+        f.is_rx = self.is_rx
+        f.bitrate_switch = self.bitrate_switch
+        f.error_state_indicator = self.error_state_indicator
+        return f
+
+
+@dataclass
+class PortCounters:
+    frames_sent: int = 0
+    frames_received: int = 0
+    messages_received: int = 0
+    decode_errors: int = 0
+    bus_errors: int = 0  # error frames, remote frames, standard IDs, or a failing bus
+    send_errors: int = 0
+    backlog_deferred: int = 0  # receive calls that stopped at the per-call frame cap
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class CanPort:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_id: int | None,
+        accept: set[type],
+        *,
+        frame_cap: int = 2 * LINE_RATE_FRAMES_PER_S // 10,
+        log: Callable[[can.Message], None] | None = None,
+        log_received: bool = True,
+        channel: str | None = None,
+    ) -> None:
+        self.bus = bus
+        self.channel = channel  # written on transmitted frames (and so into logs)
+        self.node_id = node_id
+        self.now_s = 0.0  # simulated time stamped on sent frames; the owner keeps it current
+        self._accept = {BY_TYPE[t].dtid for t in accept}
+        self.reassembler = Reassembler(SIGNATURES, accepted_dtids=self._accept)
+        self._tid = TransferIdCounter()
+        self.frame_cap = frame_cap
+        self.counters = PortCounters()
+        self._log = log
+        self._log_rx = log_received
+        # lockstep over an asynchronous bus: receive() waits for a message that satisfies `gate`
+        self.gate: Callable[[Received], bool] | None = None
+        self.gate_wait_s = 2.0
+        self.gate_misses = 0
+        self._pending: list[Received] = []
+
+    def send(self, message, source_node_id: int | None = None) -> None:
+        src = self.node_id if source_node_id is None else source_node_id
+        codec = BY_TYPE[type(message)]
+        frames = encode_transfer(
+            codec.dtid, codec.signature, codec.encode(message), src, self._tid.next(codec.dtid, src),
+            PRIORITY[type(message)],
+        )
+        now = self.now_s
+        bus_send = self.bus.send
+        log = self._log
+        for can_id, data in frames:
+            frame = Frame.data_frame(now, can_id, data, self.channel)
+            try:
+                bus_send(frame)
+            except (can.CanError, OSError, ValueError):
+                self.counters.send_errors += 1
+                return
+            if log is not None:
+                log(frame)
+        self.counters.frames_sent += len(frames)
+
+    def receive(self, until: Callable[[Received], bool] | None = None, wait_s: float | None = None) -> list[Received]:
+        """Everything that has arrived; with `until` (or the port's `gate`), also wait for a
+        message that satisfies it, up to `wait_s` seconds of wall time per frame."""
+        if until is None:
+            until = self.gate
+        if wait_s is None:
+            wait_s = self.gate_wait_s
+        out: list[Received] = self._pending
+        self._pending = []
+        if out and until is not None and any(until(rx) for rx in out):
+            until = None
+        feed = self.reassembler.feed
+        decoders = _DECODERS
+        waiting = until is not None
+        budget = self.frame_cap
+        recv = self.bus.recv
+        log = self._log if self._log_rx else None
+        n = 0
+        bad = 0
+        while n < budget:
+            try:
+                frame = recv(wait_s if waiting else 0.0)
+            except (can.CanError, OSError, ValueError):
+                bad += 1
+                break
+            if frame is None:
+                break
+            n += 1
+            if log is not None:
+                log(frame)
+            if frame.is_error_frame or frame.is_remote_frame or not frame.is_extended_id:
+                bad += 1
+                continue
+            transfer = feed(frame.arbitration_id, frame.data, frame.timestamp)
+            if transfer is None:
+                continue
+            try:
+                msg = decoders[transfer.dtid](transfer.payload)
+            except DecodeError:
+                self.counters.decode_errors += 1
+                continue
+            rx = Received(transfer.source_node_id, msg, transfer.timestamp_s)
+            out.append(rx)
+            if waiting and until(rx):
+                waiting = False
+        c = self.counters
+        c.frames_received += n
+        c.messages_received += len(out)
+        c.bus_errors += bad
+        if n >= budget:
+            c.backlog_deferred += 1
+        if waiting:
+            self.gate_misses += 1
+        return out
+
+    def prime(self, until: Callable[[Received], bool], wait_s: float) -> Received | None:
+        """Wait for a first message that satisfies `until` (a peer starting up); everything read
+        meanwhile is kept for the next `receive`. Returns that message, or None on time-out."""
+        got = self.receive(until, wait_s)
+        self._pending = got + self._pending
+        return next((rx for rx in got if until(rx)), None)
+
+    def close(self) -> None:
+        try:
+            self.bus.shutdown()
+        except (can.CanError, OSError):
+            pass
