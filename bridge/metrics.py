@@ -86,6 +86,12 @@ def leg_metrics(
     return out
 
 
+def rudder_before(cols: dict, first_row: int) -> float:
+    """The rudder a leg starts from: the command of the row before it, or for a leg that starts
+    the log, the rudder's actual initial angle (no command has acted yet)."""
+    return cols["rudder_cmd_deg"][first_row - 1] if first_row > 0 else cols["rudder_deg"][0]
+
+
 def mission_legs(cols: dict, rate_hz: float, legs) -> list[dict]:
     """Per-leg metrics from a run's log columns; `legs` are the mission's HeadingLeg items."""
     item = cols["item"]
@@ -94,7 +100,7 @@ def mission_legs(cols: dict, rate_hz: float, legs) -> list[dict]:
         idx = np.nonzero(item == i)[0]
         if len(idx) == 0:
             continue
-        before = cols["rudder_cmd_deg"][idx[0] - 1] if idx[0] > 0 else None
+        before = rudder_before(cols, idx[0])
         m = leg_metrics(
             cols["t_s"][idx], cols["heading_deg"][idx], math.degrees(leg.heading_rad),
             cols["rudder_cmd_deg"][idx], rate_hz, before,

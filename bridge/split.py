@@ -30,7 +30,7 @@ from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
 from bridge.canbus import BusSpec, BusSpecError, FrameLog, open_bus
 from bridge.config import SimConfig
 from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
-from bridge.metrics import leg_metrics
+from bridge.metrics import leg_metrics, rudder_before
 from bridge.report import leg_json
 from bridge.sim import BOARD_RX, FIRMWARE_RX, LOG_COLUMNS, PlantBoard, Recorder
 
@@ -149,7 +149,7 @@ class PlantProcess(_Process):
             idx = slice(start, min(start + n, len(cols["t_s"])))
             if idx.start >= idx.stop:
                 break
-            before = cols["rudder_cmd_deg"][start - 1] if start > 0 else None
+            before = rudder_before(cols, start)
             out.append(leg_metrics(cols["t_s"][idx], cols["heading_deg"][idx], math.degrees(leg.heading_rad),
                                    cols["rudder_cmd_deg"][idx], self.rate_hz, before))
             start += n
