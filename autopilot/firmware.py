@@ -20,7 +20,7 @@ from typing import Iterable, Protocol
 from autopilot import control
 from autopilot.control.base import ControlOutput, design_model_from
 from autopilot.estimator import Estimate, Estimator
-from autopilot.geo import LocalFrame
+from autopilot.geo import LocalFrame, wrap_pi
 from autopilot.health import HealthMonitor
 from autopilot.messages import (
     COMMAND_TYPE_UNITLESS,
@@ -40,7 +40,7 @@ from autopilot.messages import (
 )
 from autopilot.mission import Mission, MissionExecutor
 from autopilot.modes import MODES, Demand, ModeId
-from autopilot.params import Params
+from autopilot.params import GCS_LOSS_ACTIONS, Params
 from autopilot.scheduler import Task
 
 RUDDER_ACTUATOR_ID = 1
@@ -103,11 +103,18 @@ class Firmware:
         self.controller = control.build(p, self.dt)
         self._params_version = p.version
         self._ctl_type = p["CTL_TYPE"]
-        self.mode: ModeId = ModeId.MANUAL
+        self.mode: ModeId = ModeId.HEADING_HOLD
         self.armed = False
         self.setpoint_rad: float | None = None
-        self.manual_rudder_rad = 0.0
         self.speed_mps = p["SPD_CRUISE"]
+        self._manual = (0.0, -1e9)  # (yaw stick in [−1, 1], when it was received)
+        self._yaw_rate = (0.0, -1e9)  # (yaw-rate setpoint [rad/s], when it was received)
+        self.man_yaw_rate_radps = math.radians(p["MAN_YAW_RATE"])
+        # ground-station link: failsafe in simulated time
+        self.gcs_last_heartbeat_s: float | None = None
+        self.gcs_failsafe = False
+        self.failsafe_neutral = False
+        self._mode_before_failsafe: ModeId | None = None
         self._cruise_raw = self._esc_raw()
         self.mission_executor = MissionExecutor(self.mission) if self.mission else None
         self._needs_reset = True
@@ -146,6 +153,11 @@ class Firmware:
         if self.armed:
             self.armed = False
             self.event(now_s, "info", "Disarmed")
+        if self.gcs_failsafe:
+            self.gcs_failsafe = self.failsafe_neutral = False
+            if self.mode == ModeId.FAILSAFE:
+                self._pending_mode = self._mode_before_failsafe or ModeId.HEADING_HOLD
+            self._mode_before_failsafe = None
 
     def set_mode(self, mode: ModeId, now_s: float) -> str | None:
         """Switch mode; None on success, else the reason it was refused."""
@@ -157,8 +169,67 @@ class Firmware:
         self._pending_mode = mode
         return None
 
-    def set_heading(self, heading_rad: float) -> None:
-        self.setpoint_rad = heading_rad
+    def set_heading(self, heading_rad: float, direction: int = 0, max_rate_radps: float | None = None) -> str | None:
+        """A ground station's heading setpoint; None if taken, else why it was refused.
+
+        direction: 0 the shorter way, 1 clockwise, −1 counter-clockwise; max_rate_radps caps the
+        turn rate for this turn (None: the controller's own limit).
+        """
+        if not MODES[self.mode].takes_setpoints:
+            return f"mode {self.mode.name} does not take heading setpoints; switch to GUIDED"
+        if not math.isfinite(heading_rad) or direction not in (-1, 0, 1) or (
+                max_rate_radps is not None and not (max_rate_radps > 0 and math.isfinite(max_rate_radps))):
+            return "invalid heading setpoint"
+        self.setpoint_rad = wrap_pi(heading_rad)
+        self.controller.command_turn(direction, max_rate_radps)
+        return None
+
+    def set_speed(self, speed_mps: float, now_s: float) -> str | None:
+        """Cruise speed (DO_CHANGE_SPEED); None if taken, else why it was refused."""
+        p = self.params.definition("SPD_CRUISE")
+        if not (math.isfinite(speed_mps) and p.min <= speed_mps <= p.max):
+            return f"speed {speed_mps:g} m/s is out of range; expected [{p.min:g}, {p.max:g}] m/s"
+        self.speed_mps = speed_mps
+        self._cruise_raw = self._esc_raw()
+        self.event(now_s, "info", f"Speed {speed_mps:.2f} m/s")
+        return None
+
+    def set_yaw_rate(self, rate_radps: float, now_s: float) -> str | None:
+        """Turn at this rate (GUIDED): the setpoint moves with it until MAN_TIMEOUT passes without
+        a new one. None if taken, else why it was refused."""
+        if not MODES[self.mode].takes_setpoints:
+            return f"mode {self.mode.name} does not take heading setpoints; switch to GUIDED"
+        limit = math.radians(self.params["HSM_REF_RATE"])
+        if not math.isfinite(rate_radps) or abs(rate_radps) > 4 * limit:
+            return f"yaw rate {rate_radps!r} rad/s: expected at most ±{4 * limit:.3f} rad/s"
+        if self.setpoint_rad is None and self.status.est is not None:
+            self.setpoint_rad = self.status.est.psi
+        self._yaw_rate = (rate_radps, now_s)
+        return None
+
+    def yaw_rate(self, now_s: float) -> float:
+        rate, t = self._yaw_rate
+        return rate if now_s - t <= self.params["MAN_TIMEOUT"] + 1e-9 else 0.0
+
+    def manual_input(self, yaw: float, now_s: float) -> None:
+        """The pilot's yaw stick in [−1, 1] (MANUAL_CONTROL r / 1000), positive turns clockwise."""
+        if math.isfinite(yaw):
+            self._manual = (max(-1.0, min(1.0, yaw)), now_s)
+
+    def manual_yaw(self, now_s: float) -> float:
+        yaw, t = self._manual
+        return yaw if now_s - t <= self.params["MAN_TIMEOUT"] + 1e-9 else 0.0
+
+    def gcs_heartbeat(self, now_s: float) -> None:
+        """A ground station is alive (any system ID: QGC 255, MAVSDK 245, scripts)."""
+        self.gcs_last_heartbeat_s = now_s
+
+    @property
+    def system_state(self) -> str:
+        """standby, active or critical (MAV_STATE_*)."""
+        if self.gcs_failsafe or (self.armed and not self.health.all_ok):
+            return "critical"
+        return "active" if self.armed else "standby"
 
     def load_mission(self, mission: Mission) -> None:
         self.mission = mission
@@ -198,7 +269,33 @@ class Firmware:
         self.health.node_timeout_s = p["FS_NODE_TIMEOUT"]
         self.speed_mps = p["SPD_CRUISE"]
         self._cruise_raw = self._esc_raw()
+        self.man_yaw_rate_radps = math.radians(p["MAN_YAW_RATE"])
         self._params_version = p.version
+
+    def _gcs_watch(self, now_s: float, est: Estimate) -> None:
+        """Ground-station failsafe: armed, and heartbeats stopped for FS_GCS_TIMEOUT."""
+        p = self.params
+        last = self.gcs_last_heartbeat_s
+        silent = last is None or now_s - last > p["FS_GCS_TIMEOUT"] + 1e-9
+        if not self.gcs_failsafe:
+            if self.armed and silent and last is not None and p["FS_GCS_ACTION"] != 0:
+                self.gcs_failsafe = True
+                action = GCS_LOSS_ACTIONS[p["FS_GCS_ACTION"]]
+                self.event(now_s, "critical", f"Failsafe: ground station lost for {now_s - last:.1f} s, {action}")
+                if action == "disarm":
+                    self.disarm(now_s)
+                else:
+                    self._mode_before_failsafe = self.mode
+                    self.failsafe_neutral = action == "neutral"
+                    self._enter_mode(ModeId.FAILSAFE, est, now_s)
+        elif not silent:
+            self.gcs_failsafe = False
+            self.failsafe_neutral = False
+            self.event(now_s, "notice", "Failsafe cleared: ground station back")
+            back = self._mode_before_failsafe
+            self._mode_before_failsafe = None
+            if back is not None and self.mode == ModeId.FAILSAFE:
+                self._enter_mode(back, est, now_s)
 
     def _control(self, now_s: float) -> None:
         for rx in self.port.receive():
@@ -218,8 +315,13 @@ class Firmware:
             if self.arm(now_s) is None and self.set_mode(ModeId.AUTO, now_s) is not None:
                 self.event(now_s, "warning", "Mission start refused: no mission loaded")
         if self._pending_mode is not None and est.valid:
-            self._enter_mode(self._pending_mode, est, now_s)
+            if self.gcs_failsafe:
+                self._mode_before_failsafe = self._pending_mode  # taken when the failsafe clears
+            else:
+                self._enter_mode(self._pending_mode, est, now_s)
             self._pending_mode = None
+        if est.valid:
+            self._gcs_watch(now_s, est)
 
         node_failsafe = self.armed and not self.health.all_ok
         rudder, out = 0.0, self._last_output

@@ -11,19 +11,26 @@ from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple
 
 from autopilot.estimator import Estimate
+from autopilot.geo import wrap_pi
 
 if TYPE_CHECKING:
     from autopilot.firmware import Firmware
 
 
 class ModeId(IntEnum):
-    """custom_mode numbers on MAVLink; fixed forever."""
+    """custom_mode numbers on MAVLink; fixed forever.
 
-    MANUAL = 0
-    HEADING_HOLD = 1
-    GUIDED = 2
+    They follow ArduSub's numbering where the meaning is close (MANUAL 19, AUTO 3, GUIDED 4), so
+    that ground stations which name a submarine's modes by ArduSub's table (MAVProxy, pymavlink's
+    mode_mapping) show and set them correctly: HEADING_HOLD is ArduSub's STABILIZE (0), which holds
+    heading, and FAILSAFE its SURFACE (9). Ground stations that read AVAILABLE_MODES get our names.
+    """
+
+    HEADING_HOLD = 0
     AUTO = 3
-    FAILSAFE = 4
+    GUIDED = 4
+    FAILSAFE = 9
+    MANUAL = 19
 
 
 class Demand(NamedTuple):
@@ -35,6 +42,7 @@ class Mode:
     id: ModeId
     steers_heading = True
     user_selectable = True
+    takes_setpoints = False  # accepts heading setpoints from a ground station
 
     def enter(self, fw: Firmware, est: Estimate) -> str | None:
         """None to accept, or the reason for refusing."""
@@ -45,15 +53,18 @@ class Mode:
 
 
 class Manual(Mode):
+    """The pilot's yaw stick (MANUAL_CONTROL r, ±1) is the rudder, ±RUD_LIMIT_DEG."""
+
     id = ModeId.MANUAL
     steers_heading = False
 
     def run(self, fw, est, now_s):
-        return Demand(rudder_rad=fw.manual_rudder_rad)
+        return Demand(rudder_rad=-fw.manual_yaw(now_s) * fw.controller.rudder_limit_rad)
 
 
 class HeadingHold(Mode):
-    """Holds the heading it had on entry (or the last setpoint, if one was given)."""
+    """Holds the heading it had on entry (or the last setpoint, if one was given); the pilot's
+    yaw stick (MANUAL_CONTROL r) turns that heading at up to MAN_YAW_RATE."""
 
     id = ModeId.HEADING_HOLD
 
@@ -63,6 +74,9 @@ class HeadingHold(Mode):
         return None
 
     def run(self, fw, est, now_s):
+        r = fw.manual_yaw(now_s)
+        if r:
+            fw.setpoint_rad = wrap_pi(fw.setpoint_rad + r * fw.man_yaw_rate_radps * fw.dt)
         return Demand(setpoint_rad=fw.setpoint_rad)
 
 
@@ -70,6 +84,7 @@ class Guided(Mode):
     """Steers the heading setpoints a ground station sends."""
 
     id = ModeId.GUIDED
+    takes_setpoints = True
 
     def enter(self, fw, est):
         if fw.setpoint_rad is None:
@@ -77,6 +92,9 @@ class Guided(Mode):
         return None
 
     def run(self, fw, est, now_s):
+        rate = fw.yaw_rate(now_s)
+        if rate:
+            fw.setpoint_rad = wrap_pi(fw.setpoint_rad + rate * fw.dt)
         return Demand(setpoint_rad=fw.setpoint_rad)
 
 
@@ -97,17 +115,19 @@ class Auto(Mode):
 
 
 class Failsafe(Mode):
-    """Entered by the firmware on a failsafe, not by request: holds the heading it had."""
+    """Entered by the firmware on a ground-station failsafe, not by request: holds the heading it
+    had (FS_GCS_ACTION hold), or puts the rudder neutral (neutral)."""
 
     id = ModeId.FAILSAFE
     user_selectable = False
 
     def enter(self, fw, est):
-        if fw.setpoint_rad is None:
-            fw.setpoint_rad = est.psi
+        fw.setpoint_rad = est.psi
         return None
 
     def run(self, fw, est, now_s):
+        if fw.failsafe_neutral:
+            return Demand(rudder_rad=0.0)
         return Demand(setpoint_rad=fw.setpoint_rad)
 
 

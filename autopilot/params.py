@@ -74,6 +74,24 @@ class ParamDef:
 CONTROLLERS = {0: "smc_paper", 1: "hosmc_paper", 2: "hosmc"}
 SWITCHING = {0: "sign", 1: "sat"}
 NODE_LOSS_ACTIONS = {0: "neutral", 1: "hold"}
+GCS_LOSS_ACTIONS = {0: "none", 1: "hold_heading", 2: "neutral", 3: "disarm"}
+
+# Telemetry streams: (parameter, MAVLink message, default Hz). A rate of 0 turns a stream off.
+STREAMS = (
+    ("SR_ATTITUDE", "ATTITUDE", 10.0),
+    ("SR_ATT_QUAT", "ATTITUDE_QUATERNION", 10.0),
+    ("SR_GLOBAL_POS", "GLOBAL_POSITION_INT", 5.0),
+    ("SR_LOCAL_POS", "LOCAL_POSITION_NED", 5.0),
+    ("SR_VFR_HUD", "VFR_HUD", 4.0),
+    ("SR_SYS_STATUS", "SYS_STATUS", 1.0),
+    ("SR_SERVO_OUT", "SERVO_OUTPUT_RAW", 4.0),
+    ("SR_NAV_CTRL", "NAV_CONTROLLER_OUTPUT", 4.0),
+    ("SR_NAMED_FLOAT", "NAMED_VALUE_FLOAT", 4.0),
+    ("SR_SYSTEM_TIME", "SYSTEM_TIME", 1.0),
+    ("SR_EXT_STATE", "EXTENDED_SYS_STATE", 1.0),
+    ("SR_CURRENT_MODE", "CURRENT_MODE", 0.5),
+    ("SR_MISSION_CUR", "MISSION_CURRENT", 1.0),
+)
 
 
 def _p(name, default, unit, lo, hi, yaml, doc, **kw) -> ParamDef:
@@ -150,6 +168,21 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("FS_NODE_ACTION", 0, "", 0, 1, "failsafe.node_loss_action",
        "rudder on a lost or failed node: neutral, or hold the last command",
        integer=True, choices=NODE_LOSS_ACTIONS),
+    _p("FS_GCS_TIMEOUT", 5.0, "s", 0.5, 600, "failsafe.gcs_timeout_s",
+       "armed, and no ground-station heartbeat (from any system) for this long: ground-station failsafe"),
+    _p("FS_GCS_ACTION", 1, "", 0, 3, "failsafe.gcs_loss_action",
+       "what a ground-station failsafe does", integer=True, choices=GCS_LOSS_ACTIONS),
+    # Pilot input
+    _p("MAN_YAW_RATE", 5.0, "deg/s", 0.1, 30, "manual_yaw_rate_dps",
+       "HEADING_HOLD: heading rate at full yaw stick (MANUAL_CONTROL r = ±1000)"),
+    _p("MAN_TIMEOUT", 1.0, "s", 0.1, 10, "manual_timeout_s",
+       "a yaw stick or yaw-rate setpoint older than this counts as centred (no turn)"),
+    # MAVLink identity and telemetry
+    _p("MAV_SYS_ID", 1, "", 1, 254, "mavlink.system_id", "MAVLink system ID", integer=True, reboot_required=True),
+    _p("MAV_COMP_ID", 1, "", 1, 254, "mavlink.component_id", "MAVLink component ID (1: MAV_COMP_ID_AUTOPILOT1)",
+       integer=True, reboot_required=True),
+    *(_p(name, hz, "Hz", 0, 50, f"mavlink.streams.{msg.lower()}_hz", f"telemetry rate of {msg} (0: off)")
+      for name, msg, hz in STREAMS),
 )
 
 BY_NAME: dict[str, ParamDef] = {p.name: p for p in PARAMS}

@@ -133,7 +133,7 @@ class LockstepClock:
     speedup = math.inf
     now = staticmethod(time.perf_counter)  # only for timing statistics
 
-    def start(self) -> None:
+    def start(self, sim_time_s: float) -> None:
         pass
 
     def wait_for(self, sim_time_s: float, period_s: float) -> bool:
@@ -160,9 +160,10 @@ class WallClock:
         self._anchor_wall = 0.0
         self._anchor_sim = 0.0
 
-    def start(self) -> None:
+    def start(self, sim_time_s: float) -> None:
+        """Anchor the pacing: `sim_time_s` happens now."""
         self._anchor_wall = self.now()
-        self._anchor_sim = 0.0
+        self._anchor_sim = sim_time_s
 
     def wait_for(self, sim_time_s: float, period_s: float) -> bool:
         """Sleep until the wall time of `sim_time_s`; False (and re-anchor) if more than a period late."""
@@ -186,22 +187,12 @@ class Scheduler:
     def __init__(self, base_rate_hz: int, tasks: Sequence[Task], clock: Clock | None = None) -> None:
         if not (isinstance(base_rate_hz, int) and base_rate_hz > 0):
             raise SchedulerConfigError(f"loop rate: {base_rate_hz!r} Hz is not allowed; expected a positive integer")
-        names = [t.name for t in tasks]
-        dupes = sorted({n for n in names if names.count(n) > 1})
-        if dupes:
-            raise SchedulerConfigError(f"task table: duplicate task names {dupes}")
         self.base_rate_hz = base_rate_hz
         self.period_s = 1.0 / base_rate_hz
         self.clock = clock or LockstepClock()
         self._table: list[tuple[Task, int, TaskStats]] = []
         for t in tasks:
-            divisor = base_rate_hz / t.rate_hz if t.rate_hz > 0 else math.inf
-            if not (math.isfinite(divisor) and abs(divisor - round(divisor)) < 1e-9 and round(divisor) >= 1):
-                raise SchedulerConfigError(
-                    f"task '{t.name}': rate {t.rate_hz:g} Hz does not divide the loop rate of {base_rate_hz} Hz; "
-                    f"allowed: {base_rate_hz} Hz divided by a whole number (e.g. {_divisors_hint(base_rate_hz)})"
-                )
-            self._table.append((t, int(round(divisor)), TaskStats(t.name)))
+            self.add(t)
         self.tick = 0
         self.late_ticks = 0  # ticks that started more than a period late (wall clock only)
         self.tick_period_error = Histogram()
@@ -209,6 +200,39 @@ class Scheduler:
         self._started = False
         self._stop = False
         self.wall_time_s = 0.0  # wall time spent inside run()
+        self.boot_unix_s = time.time()  # the wall-clock date at boot, for absolute timestamps (SYSTEM_TIME, logs)
+
+    def _entry(self, t: Task) -> tuple[Task, int, TaskStats]:
+        if any(e[0].name == t.name for e in self._table):
+            raise SchedulerConfigError(f"task table: duplicate task name {t.name!r}")
+        rate = self.base_rate_hz
+        divisor = rate / t.rate_hz if t.rate_hz > 0 else math.inf
+        if not (math.isfinite(divisor) and abs(divisor - round(divisor)) < 1e-9 and round(divisor) >= 1):
+            raise SchedulerConfigError(
+                f"task '{t.name}': rate {t.rate_hz:g} Hz does not divide the loop rate of {rate} Hz; "
+                f"allowed: {rate} Hz divided by a whole number (e.g. {_divisors_hint(rate)})"
+            )
+        return (t, int(round(divisor)), TaskStats(t.name))
+
+    def add(self, task: Task) -> None:
+        """Append a task to the table (it runs last in each tick it is due)."""
+        self._table.append(self._entry(task))
+
+    def _index(self, name: str) -> int:
+        for i, (t, _, _) in enumerate(self._table):
+            if t.name == name:
+                return i
+        raise SchedulerConfigError(f"task table: no task named {name!r}")
+
+    def insert_before(self, name: str, task: Task) -> None:
+        self._table.insert(self._index(name), self._entry(task))
+
+    def insert_after(self, name: str, task: Task) -> None:
+        self._table.insert(self._index(name) + 1, self._entry(task))
+
+    @property
+    def task_names(self) -> list[str]:
+        return [t.name for t, _, _ in self._table]
 
     @property
     def now_s(self) -> float:
@@ -222,6 +246,15 @@ class Scheduler:
     def stats(self) -> dict:
         return {t.name: s.as_dict() for t, _, s in self._table}
 
+    def busy_fraction(self) -> float:
+        """Mean execution time of a tick's tasks over the tick period (wall time / speedup)."""
+        total = sum(st.exec_time.mean * st.runs for _, _, st in self._table)
+        if not self.tick:
+            return 0.0
+        per_tick = total / self.tick
+        period = self.period_s / (self.clock.speedup if self.clock.paced else 1.0)
+        return per_tick / period
+
     @property
     def overruns(self) -> int:
         return self.late_ticks + sum(s.overruns for _, _, s in self._table)
@@ -231,10 +264,10 @@ class Scheduler:
 
     def step(self) -> None:
         """Run one tick: every task that is due, in table order, at simulated time now_s."""
-        if not self._started:
-            self.clock.start()
-            self._started = True
         now_s = self.tick / self.base_rate_hz
+        if not self._started:
+            self.clock.start(now_s)
+            self._started = True
         if not self.clock.wait_for(now_s, self.period_s):
             self.late_ticks += 1
         perf = self.clock.now

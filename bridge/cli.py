@@ -175,22 +175,109 @@ def cmd_autopilot(args) -> int:
     return 0
 
 
-def cmd_bench(args) -> int:
-    from bridge.bench import run_bench
+def _status_line(emu) -> str:
+    import math
 
-    result = run_bench(quick=args.quick, repeats=args.repeats)
-    print(json.dumps(result, indent=None if args.compact else 2))
+    fw = emu.firmware
+    st = fw.status
+    est = st.est
+    hdg = f"{math.degrees(est.psi) % 360:05.1f}°" if est is not None and est.valid else "  ---  "
+    sp = "  ---  " if st.setpoint_rad is None else f"{math.degrees(st.setpoint_rad) % 360:05.1f}°"
+    sched = emu.sim.scheduler
+    jitter = sched.tick_period_error.percentile(99) * 1e3
+    loop = f"{sched.base_rate_hz} Hz {'ok' if not sched.overruns else f'{sched.overruns} overruns'}"
+    if sched.clock.paced:
+        loop += f" p99 {jitter:.2f} ms"
+    nodes = "nodes ok" if fw.health.all_ok else "LOST " + ",".join(n.role for n in fw.health.failing())
+    links = ", ".join(f"{link.address} ({len(link.channels)})" for link in emu.vehicle.links)
+    return (f"{emu.now_s:8.1f} s  {fw.mode.name:<12} {'ARMED' if fw.armed else 'disarmed':<8} hdg {hdg}  "
+            f"sp {sp}  rudder {math.degrees(st.rudder_cmd_rad):+5.1f}°  {nodes}  loop {loop}  links {links}")
+
+
+def cmd_run(args) -> int:
+    import signal
+
+    from autopilot.scheduler import Task
+    from bridge.api import DEFAULT_ENDPOINTS, Emulator
+    from bridge.mavlink.links import LinkError
+    from bridge.paramfile import ParamFileError
+
+    endpoints = []
+    for url in args.mavlink or ["default"]:
+        endpoints.extend(DEFAULT_ENDPOINTS if url == "default" else [url])
+    overrides = _overrides(args)
+    try:
+        emu = Emulator(args.config, _mission_path(args.mission) if args.mission else None, overrides,
+                       mavlink=endpoints, speedup=None if args.lockstep else args.speedup,
+                       params_file=None if args.params == "none" else args.params, log_dir=args.log_dir,
+                       bus=_bus(args), signing_passphrase=args.signing_passphrase, start_mission=args.start,
+                       keep_log=bool(args.mission), can_log=args.can_log)
+    except (LinkError, ParamFileError) as e:
+        raise UsageError(str(e)) from None
+    stop = lambda *_: emu.stop()  # noqa: E731
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    every_s = 10.0 if args.lockstep else max(1.0, round(args.speedup))
+    if not args.quiet:
+        emu.add_task(Task("status_line", 1.0 / every_s if every_s > 1 else 1,
+                          lambda t: print(_status_line(emu), flush=True)))
+        print(f"auvemu: vehicle {emu.vehicle.sysid}/{emu.vehicle.compid} on {', '.join(emu.addresses())}; "
+              f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
+    try:
+        emu.run(args.duration)
+    finally:
+        emu.close()
+    if not args.quiet:
+        saved = f"; parameters in {emu.store.path}" if emu.store.path and emu.store.values else ""
+        print(f"auvemu: stopped at {emu.now_s:.1f} s{saved}", flush=True)
+    if args.mission and emu.sim.recorder.rows:
+        from bridge.report import summary_lines
+        from bridge.runner import mission_report
+
+        report, _ = mission_report(emu.sim, emu.cfg)
+        print("\n".join(summary_lines(report)))
     return 0
 
 
 def cmd_params(args) -> int:
-    from autopilot.params import PARAMS
+    from autopilot.params import PARAMS, Params
+    from bridge import paramfile
 
     if args.action == "list":
         for p in PARAMS:
             flags = " (reboot)" if p.reboot_required else ""
             print(f"{p.name:<16} {p.display(p.default):>10} {p.unit:<8} autopilot.{p.yaml:<34} {p.allowed()}{flags}")
             print(f"{'':16} {p.doc}")
+        return 0
+    if not args.file:
+        raise UsageError(f"params {args.action}: give the FILE to {'write' if args.action == 'export' else 'read'}")
+    try:
+        store = paramfile.ParamStore(args.params)
+        stored = store.load()
+        if args.action == "export":
+            values = Params(values=stored).as_dict() if args.all else stored
+            fmt = args.format or paramfile.guess_format(args.file)
+            try:
+                paramfile.atomic_write(args.file, paramfile.render(values, fmt))
+            except OSError as e:
+                raise UsageError(f"{args.file}: cannot write: {e.strerror or e}") from None
+            print(f"wrote {len(values)} parameters to {args.file} ({fmt} format)")
+        else:
+            values = paramfile.read(args.file)
+            store.remember(values.items())
+            if not store.save():
+                raise UsageError(f"cannot save: {store.error}")
+            print(f"imported {len(values)} parameters from {args.file} into {args.params}")
+    except paramfile.ParamFileError as e:
+        raise UsageError(str(e)) from None
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from bridge.bench import run_bench
+
+    result = run_bench(quick=args.quick, repeats=args.repeats)
+    print(json.dumps(result, indent=None if args.compact else 2))
     return 0
 
 
@@ -255,9 +342,42 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--compact", action="store_true", help="one-line JSON")
     b.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("params", help="the firmware's parameter table")
-    p.add_argument("action", choices=("list",))
+    p = sub.add_parser("params", help="the parameter table; export or import parameter files",
+                       description="list: every parameter with its default, unit, range and YAML key. "
+                                   "export/import: the stored parameters (those set from a ground station) "
+                                   "to or from a MAVProxy .parm or QGroundControl .params file.")
+    p.add_argument("action", choices=("list", "export", "import"))
+    p.add_argument("file", nargs="?", metavar="FILE")
+    p.add_argument("--params", default="auvemu.parm", metavar="FILE", help="the vehicle's stored parameters")
+    p.add_argument("--format", choices=("mavproxy", "qgc"), help="export format (default: from the suffix)")
+    p.add_argument("--all", action="store_true", help="export every parameter, not only the stored ones")
     p.set_defaults(func=cmd_params)
+
+    r = sub.add_parser("run", help="run the vehicle for ground stations (MAVLink) in real time",
+                       description="Run the emulated vehicle: plant, DroneCAN bus and firmware, with MAVLink "
+                                   "endpoints for QGroundControl, MAVProxy, MAVSDK or scripts.")
+    r.add_argument("--config", metavar="FILE")
+    r.add_argument("--mission", metavar="FILE", help="load a mission (AUTO runs it); a report is printed at the end")
+    r.add_argument("--start", action="store_true", help="arm and start the mission as soon as the nodes are up")
+    r.add_argument("--controller", choices=sorted(REGISTRY), help="override the heading controller")
+    r.add_argument("--switching", choices=("sign", "sat"), help=argparse.SUPPRESS)
+    r.add_argument("--plant", choices=("linear", "nps_auv2"), help="override the plant model")
+    r.add_argument("--rate", type=int, metavar="HZ", help="control loop rate (10-400 Hz)")
+    pace = r.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=float, default=1.0, metavar="X", help="X times real time (default 1)")
+    pace.add_argument("--lockstep", action="store_true", help="as fast as the CPU allows")
+    r.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    r.add_argument("--mavlink", action="append", metavar="URL",
+                   help="a pymavlink connection string (repeatable); 'default' is tcpin:127.0.0.1:5760 and "
+                        "udpout:127.0.0.1:14550, which are used when none is given")
+    r.add_argument("--params", default="auvemu.parm", metavar="FILE",
+                   help="parameters set from a ground station persist here ('none': do not keep them)")
+    r.add_argument("--log-dir", metavar="DIR", help="write run.csv, can.log and mavlink.tlog here")
+    r.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="MAVLink 2 signing: the key is SHA-256 of this (MAVProxy: signing key TEXT)")
+    r.add_argument("--quiet", action="store_true", help="no status lines")
+    _can_options(r)
+    r.set_defaults(func=cmd_run)
     return ap
 
 

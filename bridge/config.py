@@ -24,6 +24,7 @@ from plant.environment import Environment
 from plant.linear import LinearHull
 from plant.nps_auv2 import NpsAuv2Hull
 from plant.vehicle import PlantParams
+from bridge.files import TextFileError, read_utf8
 from bridge.canbus import BusSpec, BusSpecError, parse_bus_spec
 from bridge.nodes import NavNoise
 
@@ -266,13 +267,9 @@ def read_yaml(path: str | Path) -> dict:
     """Parse one YAML file safely; a ConfigError on an unreadable file or a syntax error."""
     p = Path(path)
     try:
-        text = p.read_bytes()
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read: {e.strerror or e}") from None
-    try:
-        text = text.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{p}: not UTF-8 text (byte {e.start}); expected a YAML file") from None
+        text = read_utf8(p, "a YAML file")
+    except TextFileError as e:
+        raise ConfigError(str(e)) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:

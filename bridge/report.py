@@ -53,6 +53,39 @@ def summary_lines(report: dict) -> list[str]:
     return lines
 
 
+def _csv_cell(x):
+    return repr(x) if isinstance(x, float) else x
+
+
+class CsvSink:
+    """The full-rate log streamed to a file as the run goes (for runs too long to keep in memory).
+    A write that fails (disk full, read-only directory) stops the log, not the vehicle."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self._f = open(self.path, "w", newline="")
+        except OSError as e:
+            raise OutputError(f"{self.path}: cannot write the log: {e.strerror or e}") from None
+        self._w = csv.writer(self._f)
+        self.failed: str | None = None
+        self._safe(lambda: self._w.writerow(LOG_COLUMNS))
+
+    def _safe(self, fn) -> None:
+        if self.failed:
+            return
+        try:
+            fn()
+        except (OSError, ValueError) as e:
+            self.failed = str(e)
+
+    def write(self, row: tuple) -> None:
+        self._safe(lambda: self._w.writerow([_csv_cell(x) for x in row]))
+
+    def close(self) -> None:
+        self._safe(self._f.close)
+
+
 def write_csv(path: str | Path, rows: Sequence[tuple]) -> None:
     """The full-rate log; floats in repr form so that equal runs give byte-identical files."""
     p = Path(path)
@@ -62,7 +95,7 @@ def write_csv(path: str | Path, rows: Sequence[tuple]) -> None:
             w = csv.writer(f)
             w.writerow(LOG_COLUMNS)
             for row in rows:
-                w.writerow([repr(x) if isinstance(x, float) else x for x in row])
+                w.writerow([_csv_cell(x) for x in row])
         tmp.replace(p)
     except OSError as e:
         tmp.unlink(missing_ok=True)

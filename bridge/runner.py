@@ -34,6 +34,12 @@ class MissionRun:
 def run_mission(cfg: SimConfig, *, can_log: str | None = None, bus=None) -> MissionRun:
     with Simulation(cfg, can_log=can_log, bus=bus) as sim:
         sim.run_mission()
+    report, legs = mission_report(sim, cfg)
+    return MissionRun(report, sim, legs)
+
+
+def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
+    """The agreed report of a run (auvemu mission --json), and the full per-leg metrics."""
     sched = sim.scheduler
     legs = mission_legs(sim.recorder.columns(), sim.rate_hz, cfg.mission.items)
     report = {
@@ -45,4 +51,4 @@ def run_mission(cfg: SimConfig, *, can_log: str | None = None, bus=None) -> Miss
         "legs": [leg_json(m) for m in legs],
         "loop": {"rate_hz": sim.rate_hz, "ticks": sched.tick, "overruns": sched.overruns},
     }
-    return MissionRun(report, sim, legs)
+    return report, legs

@@ -53,10 +53,19 @@ LOG_COLUMNS = (
 
 @dataclass
 class Recorder:
-    """Full-rate log of the run, one row per tick (see LOG_COLUMNS)."""
+    """Full-rate log of the run, one row per tick (see LOG_COLUMNS): kept in memory for reports,
+    and/or streamed to a CSV sink for long runs."""
 
     rows: list[tuple] = field(default_factory=list)
     enabled: bool = True
+    keep: bool = True
+    sink: object = None  # a CsvSink
+
+    def append(self, row: tuple) -> None:
+        if self.keep:
+            self.rows.append(row)
+        if self.sink is not None:
+            self.sink.write(row)
 
     def columns(self):
         import numpy as np
@@ -251,7 +260,7 @@ class Simulation:
         sp = st.setpoint_rad
         sp_unwrapped = math.nan if sp is None else psi + _wrap(sp - psi)
         ref_unwrapped = psi + _wrap(st.heading_ref_rad - psi)
-        self.recorder.rows.append((
+        self.recorder.append((
             now_s, math.degrees(psi), math.degrees(sp_unwrapped), math.degrees(ref_unwrapped), s.v,
             math.degrees(s.r), s.u, math.degrees(st.rudder_cmd_rad), math.degrees(s.rudder), st.s, st.s_c,
             s.north_m, s.east_m, s.prop, int(st.mode), int(st.armed),

@@ -123,7 +123,7 @@ class PlantProcess(_Process):
             self.start_tick = self.scheduler.tick
         s = b.state
         nan = math.nan
-        self.recorder.rows.append((
+        self.recorder.append((
             now_s, math.degrees(s.psi), nan, nan, s.v, math.degrees(s.r), s.u, math.degrees(b.servo.command_rad),
             math.degrees(s.rudder), nan, nan, s.north_m, s.east_m, s.prop, -1, int(armed), -1,
         ))

@@ -54,6 +54,10 @@ class HeadingController:
     def reset(self, est: Estimate, setpoint_rad: float) -> None:
         pass
 
+    def command_turn(self, direction: int, max_rate_radps: float | None) -> None:
+        """How to reach the next setpoint: 0 the shorter way, ±1 clockwise / counter-clockwise,
+        and a turn-rate cap. The paper's laws act on the wrapped error and ignore both."""
+
     def update(self, est: Estimate, setpoint_rad: float) -> ControlOutput:
         raise NotImplementedError
 

@@ -79,6 +79,9 @@ class Hosmc(HeadingController):
         else:
             self.reference.retune(model, *ref)
 
+    def command_turn(self, direction: int, max_rate_radps: float | None) -> None:
+        self.reference.command_turn(direction, max_rate_radps)
+
     def reset(self, est: Estimate, setpoint_rad: float) -> None:
         """Start from where the vehicle is: zero error, the rudder where it is measured."""
         self.reference.reset(est.psi, est.r, est.r_dot, est.v)

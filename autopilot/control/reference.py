@@ -47,6 +47,8 @@ class HeadingReference:
         self.retune(model, pole_radps, wn_radps, zeta, max_rate_radps)
         self._x = (0.0, 0.0, 0.0, 0.0)  # psi_r, r_r, a_r, v_r
         self._target = 0.0
+        self._turn: tuple[int, float | None] | None = None  # a commanded turn waiting for its setpoint
+        self._locked_for: float | None = None  # the setpoint a directed turn was planned for
 
     def retune(self, model: DesignModel, pole_radps: float, wn_radps: float, zeta: float, max_rate_radps: float) -> None:
         if model.zero_dynamics_pole() >= 0.0:
@@ -60,10 +62,35 @@ class HeadingReference:
         self.w_i = math.sqrt(wi2)
         self.two_zeta_wi = p + 2.0 * zeta * wn
         self.w_o = p * wn * wn / wi2
+        self.r_max_param = max_rate_radps
         self.r_max = max_rate_radps
 
     def reset(self, psi: float, r: float, a: float, v: float) -> None:
         self._x = (psi, r, a, v)
+        self._locked_for = None
+
+    def command_turn(self, direction: int, max_rate_radps: float | None) -> None:
+        """The next setpoint is to be reached turning this way (0: the shorter way), no faster
+        than max_rate_radps (None: the configured limit)."""
+        self._turn = (direction, max_rate_radps)
+
+    def _plan(self, psi_r: float, setpoint_rad: float) -> float:
+        """The unwrapped target for the setpoint: directed turns keep their planned target."""
+        if self._turn is not None:
+            direction, rate = self._turn
+            self._turn = None
+            self.r_max = self.r_max_param if rate is None else min(self.r_max_param, rate)
+            delta = wrap_pi(setpoint_rad - psi_r)
+            if direction > 0 and delta < 0.0:
+                delta += 2.0 * math.pi
+            elif direction < 0 and delta > 0.0:
+                delta -= 2.0 * math.pi
+            self._locked_for = setpoint_rad if direction else None
+            return psi_r + delta
+        if self._locked_for is not None and setpoint_rad == self._locked_for:
+            return self._target
+        self._locked_for = None
+        return psi_r + wrap_pi(setpoint_rad - psi_r)
 
     def _f(self, psi: float, r: float, a: float, v: float) -> tuple[float, float, float, float, float]:
         """(ψ̇_r, ṙ_r, ȧ_r, v̇_r) and δ_r at a reference state."""
@@ -78,7 +105,7 @@ class HeadingReference:
     def update(self, setpoint_rad: float) -> Reference:
         """Advance by one period towards `setpoint_rad` (any multiple of 2π away: the short way)."""
         psi, r, a, v = self._x
-        self._target = psi + wrap_pi(setpoint_rad - psi)
+        self._target = self._plan(psi, setpoint_rad)
         dt, h = self.dt, 0.5 * self.dt
         f = self._f
         k1 = f(psi, r, a, v)

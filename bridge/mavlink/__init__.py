@@ -1,0 +1,1 @@
+"""The vehicle's MAVLink side: links, telemetry, and the parameter, command and mission services."""

@@ -1,0 +1,281 @@
+"""MAVLink transports: the vehicle's endpoints, non-blocking, never stalling the loop.
+
+A *link* is one endpoint given by a pymavlink connection string. It has one or more *channels*:
+the conversations with individual peers, each with its own MAVLink parser, sequence numbers and
+signing state. `tcpin:HOST:PORT` is a real multi-client server (pymavlink's own serves one client
+and misses disconnects); `udpout:` and `udpin:`/`udp:` are plain datagram sockets; anything else
+(`tcp:`, serial ports) goes through `pymavlink.mavutil`.
+
+Writes never block: a peer that cannot keep up (a full TCP send buffer in a sped-up run) loses
+what does not fit, and the drop is counted.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from dataclasses import dataclass
+from typing import Callable
+
+from bridge.mavlink.dialect import mavlink
+
+MAX_DATAGRAM = 65535
+TCP_READ = 65536
+
+
+class LinkError(ValueError):
+    """A connection string that cannot be opened; one line for the user."""
+
+
+@dataclass
+class LinkCounters:
+    bytes_in: int = 0
+    bytes_out: int = 0
+    write_drops: int = 0  # writes lost to a full buffer or a dead peer
+
+
+class Channel:
+    """One peer conversation: parse its bytes, write ours."""
+
+    def __init__(self, link: "Link", name: str, write: Callable[[bytes], None], sysid: int, compid: int) -> None:
+        self.link = link
+        self.name = name
+        self._write = write
+        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.closed = False
+
+    def write(self, data: bytes) -> None:  # the file interface pymavlink's MAVLink object writes to
+        if not self.closed:
+            self._write(data)
+
+    def parse(self, data: bytes) -> list:
+        try:
+            return self.mav.parse_buffer(data) or []
+        except mavlink.MAVError:  # robust parsing reports bad data as messages; keep this path safe too
+            return []
+
+
+def _split_host_port(spec: str, url: str) -> tuple[str, int]:
+    host, sep, port = spec.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise LinkError(f"--mavlink {url}: expected HOST:PORT after the scheme, e.g. tcpin:127.0.0.1:5760")
+    return (host.strip("[]") or "127.0.0.1"), int(port)
+
+
+def _family(host: str) -> int:
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+
+class Link:
+    """Base: a named endpoint holding channels."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.counters = LinkCounters()
+        self.channels: list[Channel] = []
+
+    def poll(self) -> list[tuple[Channel, bytes]]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def address(self) -> str:
+        return self.url
+
+
+class TcpServerLink(Link):
+    """`tcpin:HOST:PORT`: accepts any number of clients; each is a channel."""
+
+    def __init__(self, url: str, host: str, port: int, sysid: int, compid: int) -> None:
+        super().__init__(url)
+        self._ids = (sysid, compid)
+        self.sock = socket.socket(_family(host), socket.SOCK_STREAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.sock.bind((host, port))
+        except OSError as e:
+            self.sock.close()
+            raise LinkError(f"--mavlink {url}: cannot listen on {host}:{port}: {e.strerror}") from None
+        self.sock.listen(8)
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self._clients: dict[Channel, socket.socket] = {}
+
+    @property
+    def address(self) -> str:
+        host = self.sock.getsockname()[0]
+        return f"tcp:{host}:{self.port}"
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, peer = self.sock.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            ch = Channel(self, f"tcp {peer[0]}:{peer[1]}", lambda data, c=conn: self._send(c, data), *self._ids)
+            self._clients[ch] = conn
+            self.channels.append(ch)
+
+    def _send(self, conn: socket.socket, data: bytes) -> None:
+        try:
+            n = conn.send(data)
+            self.counters.bytes_out += n
+            if n < len(data):
+                self.counters.write_drops += 1
+        except (BlockingIOError, InterruptedError):
+            self.counters.write_drops += 1
+        except OSError:
+            self.counters.write_drops += 1
+            for ch, c in list(self._clients.items()):
+                if c is conn:
+                    self._drop(ch)
+
+    def _drop(self, ch: Channel) -> None:
+        conn = self._clients.pop(ch, None)
+        ch.closed = True
+        if ch in self.channels:
+            self.channels.remove(ch)
+        if conn is not None:
+            conn.close()
+
+    def poll(self) -> list[tuple[Channel, bytes]]:
+        self._accept()
+        out = []
+        for ch, conn in list(self._clients.items()):
+            try:
+                data = conn.recv(TCP_READ)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                self._drop(ch)
+                continue
+            if not data:  # the peer closed the connection
+                self._drop(ch)
+                continue
+            self.counters.bytes_in += len(data)
+            out.append((ch, data))
+        return out
+
+    def close(self) -> None:
+        for ch in list(self._clients):
+            self._drop(ch)
+        self.sock.close()
+
+
+class UdpLink(Link):
+    """`udpout:HOST:PORT` sends to a fixed peer; `udpin:`/`udp:` binds and answers whoever spoke."""
+
+    def __init__(self, url: str, host: str, port: int, sysid: int, compid: int, listen: bool) -> None:
+        super().__init__(url)
+        self.sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+        self.listen = listen
+        if listen:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                self.sock.bind((host, port))
+            except OSError as e:
+                self.sock.close()
+                raise LinkError(f"--mavlink {url}: cannot bind {host}:{port}: {e.strerror}") from None
+            self._peers: list = []
+        else:
+            self._peers = [(host, port)]
+        self.sock.setblocking(False)
+        self.channels.append(Channel(self, url, self._send, sysid, compid))
+
+    @property
+    def address(self) -> str:
+        if self.listen:
+            host, port = self.sock.getsockname()[:2]
+            return f"udpout:{host}:{port}"
+        return self.url
+
+    def _send(self, data: bytes) -> None:
+        for peer in self._peers:
+            try:
+                self.sock.sendto(data, peer)
+                self.counters.bytes_out += len(data)
+            except (BlockingIOError, InterruptedError):
+                self.counters.write_drops += 1
+            except OSError as e:
+                # ECONNREFUSED: nobody listens there yet (QGC not started); that is normal
+                if e.errno != errno.ECONNREFUSED:
+                    self.counters.write_drops += 1
+
+    def poll(self) -> list[tuple[Channel, bytes]]:
+        out = []
+        ch = self.channels[0]
+        while True:
+            try:
+                data, peer = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            self.counters.bytes_in += len(data)
+            if self.listen and peer not in self._peers:
+                self._peers.append(peer)
+            out.append((ch, data))
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class MavutilLink(Link):
+    """Any other pymavlink connection string (serial ports, `tcp:` clients), through mavutil."""
+
+    def __init__(self, url: str, sysid: int, compid: int) -> None:
+        super().__init__(url)
+        from pymavlink import mavutil
+
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
+                                                   dialect="all", autoreconnect=True)
+        except Exception as e:  # mavutil raises many kinds for a bad device or host
+            raise LinkError(f"--mavlink {url}: cannot open: {e}") from None
+        self.channels.append(Channel(self, url, self._send, sysid, compid))
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self.conn.write(data)
+            self.counters.bytes_out += len(data)
+        except OSError:
+            self.counters.write_drops += 1
+
+    def poll(self) -> list[tuple[Channel, bytes]]:
+        try:
+            data = self.conn.recv(TCP_READ)
+        except OSError:
+            return []
+        if not data:
+            return []
+        if isinstance(data, str):
+            data = data.encode("latin-1")
+        self.counters.bytes_in += len(data)
+        return [(self.channels[0], bytes(data))]
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+def open_link(url: str, sysid: int, compid: int) -> Link:
+    scheme, sep, rest = url.partition(":")
+    if not sep:
+        raise LinkError(f"--mavlink {url}: expected a pymavlink connection string, e.g. tcpin:127.0.0.1:5760")
+    if scheme == "tcpin":
+        return TcpServerLink(url, *_split_host_port(rest, url), sysid, compid)
+    if scheme in ("udpout", "udpbcast"):
+        return UdpLink(url, *_split_host_port(rest, url), sysid, compid, listen=False)
+    if scheme in ("udpin", "udp"):
+        return UdpLink(url, *_split_host_port(rest, url), sysid, compid, listen=True)
+    return MavutilLink(url, sysid, compid)

@@ -1,0 +1,121 @@
+"""The MAVLink parameter protocol over the firmware's one parameter table.
+
+* `param_count` is the table's length and indices are table order: both fixed for a firmware.
+* Values go out byte-wise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), as MAVSDK and QGC
+  expect of a generic autopilot: REAL32 as is, INT32 with its bytes in the float.
+* PARAM_SET is decoded by the type it arrives with: an integer type byte-wise (MAVSDK, QGC), REAL32
+  by value (MAVProxy sends every parameter as REAL32). It is always answered with PARAM_VALUE,
+  broadcast on every link, carrying the old value when the write is refused (unknown name, wrong
+  type, out of range, NaN, read-only), with a STATUSTEXT saying why.
+* Accepted writes reach the firmware at its next tick (it re-reads on a change of `version`)
+  and are stored atomically in the parameter file, so they survive a restart.
+* PARAM_REQUEST_LIST answers are spread over ticks, a few per tick, to the asking channel.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from autopilot.params import ParamError
+from bridge.mavlink.dialect import mavlink as M
+from bridge.mavlink.links import Channel
+from bridge.paramfile import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
+
+PER_TICK = 10
+_INT_FORMATS = {
+    M.MAV_PARAM_TYPE_UINT8: "<B3x", M.MAV_PARAM_TYPE_INT8: "<b3x", M.MAV_PARAM_TYPE_UINT16: "<H2x",
+    M.MAV_PARAM_TYPE_INT16: "<h2x", M.MAV_PARAM_TYPE_UINT32: "<I", M.MAV_PARAM_TYPE_INT32: "<i",
+}
+
+
+def encode(value: float | int, integer: bool) -> tuple[float, int]:
+    """(param_value, param_type) for PARAM_VALUE: byte-wise for integers."""
+    if integer:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0], MAV_PARAM_TYPE_INT32
+    return float(value), MAV_PARAM_TYPE_REAL32
+
+
+def decode(param_value: float, param_type: int) -> float | int:
+    """The number a PARAM_SET carries, by its type; ValueError for a type we cannot read."""
+    if param_type == M.MAV_PARAM_TYPE_REAL32:
+        return param_value
+    fmt = _INT_FORMATS.get(param_type)
+    if fmt is None:
+        raise ValueError(f"param_type {param_type} is not supported; use REAL32 (9) or INT32 (6)")
+    return struct.unpack(fmt, struct.pack("<f", param_value))[0]
+
+
+def _name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\0", 1)[0].strip()
+
+
+class ParamService:
+    def __init__(self, vehicle, store) -> None:
+        self.v = vehicle
+        self.params = vehicle.fw.params
+        self.store = store
+        self._queue: list[tuple[Channel, int]] = []
+        self.refused = 0
+
+    def handlers(self) -> dict:
+        return {
+            "PARAM_REQUEST_LIST": self._on_list,
+            "PARAM_REQUEST_READ": self._on_read,
+            "PARAM_SET": self._on_set,
+        }
+
+    def value_message(self, index: int):
+        p = self.params.table[index]
+        value, ptype = encode(self.params[p.name], p.integer)
+        return M.MAVLink_param_value_message(p.name.encode(), value, ptype, len(self.params), index)
+
+    def _on_list(self, ch: Channel, msg, now_s: float) -> None:
+        self._queue = [(c, i) for c, i in self._queue if c is not ch]
+        self._queue.extend((ch, i) for i in range(len(self.params)))
+
+    def _on_read(self, ch: Channel, msg, now_s: float) -> None:
+        if msg.param_index >= 0:
+            index = msg.param_index
+            if index >= len(self.params):
+                self.v.statustext("warning", f"PARAM_REQUEST_READ: no parameter at index {index}")
+                return
+        else:
+            name = _name(msg.param_id)
+            if name not in self.params:
+                self.v.statustext("warning", f"PARAM_REQUEST_READ: no parameter {name!r}")
+                return
+            index = self.params.index(name)
+        self.v.send(ch, self.value_message(index))
+
+    def _on_set(self, ch: Channel, msg, now_s: float) -> None:
+        name = _name(msg.param_id)
+        if name not in self.params:
+            self.refused += 1
+            self.v.statustext("warning", f"PARAM_SET {name!r}: no such parameter")
+            return
+        p = self.params.definition(name)
+        try:
+            number = decode(msg.param_value, msg.param_type)
+            if msg.param_type != M.MAV_PARAM_TYPE_REAL32 and not p.integer:
+                raise ValueError(f"{name} is REAL32 (9); got param_type {msg.param_type}")
+            self.params.set(name, number)
+        except (ParamError, ValueError) as e:
+            self.refused += 1
+            text = str(e).removeprefix(f"parameter {name}: ")
+            self.v.statustext("warning", f"PARAM_SET {name} refused: {text}")
+        else:
+            if self.store is not None:
+                self.store.remember([(name, self.params[name])])
+                if not self.store.save():
+                    self.v.statustext("error", f"Parameter file not saved: {self.store.error}")
+            if p.reboot_required:
+                self.v.statustext("notice", f"{name} takes effect after a restart")
+        self.v.broadcast(self.value_message(self.params.index(name)))
+
+    def transmit(self, now_s: float) -> None:
+        for _ in range(min(PER_TICK, len(self._queue))):
+            ch, index = self._queue.pop(0)
+            if not ch.closed:
+                self.v.send(ch, self.value_message(index))

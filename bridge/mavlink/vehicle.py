@@ -1,0 +1,350 @@
+"""The vehicle as ground stations see it: identity, links, dispatch, and the periodic output.
+
+Two scheduler tasks, both in simulated time:
+
+    mavlink_in   at the loop rate, before the firmware's control task: read every link, parse,
+                 and act (a setpoint that arrives is steered in the same tick)
+    mavlink_out  at the loop rate, after it: HEARTBEAT at 1 Hz, telemetry streams, STATUSTEXT for
+                 the firmware's events, replies still owed (parameter lists, mode lists)
+
+Everything that arrives is untrusted: garbage, truncated or wrongly signed packets, unknown IDs,
+messages for another system, NaN fields. None of it raises out of `receive`; it is dropped and
+counted in `counters`, and a handler that fails is counted too (`handler_errors`), never fatal.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import struct
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+from autopilot.firmware import Firmware
+from autopilot.geo import LocalFrame
+from autopilot.modes import MODES, ModeId
+from autopilot.scheduler import Task
+from bridge.mavlink.dialect import mavlink
+from bridge.mavlink.links import Channel, Link, open_link
+
+M = mavlink
+SEVERITY = {"emergency": 0, "alert": 1, "critical": 2, "error": 3, "warning": 4, "notice": 5, "info": 6, "debug": 7}
+STATUSTEXT_CHUNK = 50
+SIGNING_EPOCH_UNIX_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 µs from 2015-01-01
+
+MODE_NAMES = {
+    ModeId.HEADING_HOLD: "HEADING_HOLD", ModeId.AUTO: "AUTO", ModeId.GUIDED: "GUIDED",
+    ModeId.FAILSAFE: "FAILSAFE", ModeId.MANUAL: "MANUAL",
+}
+STANDARD_MODE = {ModeId.AUTO: M.MAV_STANDARD_MODE_MISSION, ModeId.FAILSAFE: M.MAV_STANDARD_MODE_SAFE_RECOVERY}
+
+
+def signing_key(passphrase: str) -> bytes:
+    """The 32-byte key MAVProxy's `signing key PASSPHRASE` uses: SHA-256 of the passphrase."""
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+@dataclass
+class MavCounters:
+    messages_in: int = 0
+    bad_data: int = 0  # CRC errors, garbage, truncated packets
+    unknown_ids: int = 0
+    unhandled: int = 0  # valid messages we have no use for
+    not_for_us: int = 0  # addressed to another system or component
+    signature_rejected: int = 0  # unsigned or wrongly signed while signing is on
+    handler_errors: int = 0
+    messages_out: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class TLog:
+    """A .tlog: each packet as an 8-byte big-endian µs timestamp and its raw bytes (mavlogdump.py)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._f = open(self.path, "wb")
+        self.failed: str | None = None
+
+    def write(self, unix_us: int, data: bytes) -> None:
+        if self.failed:
+            return
+        try:
+            self._f.write(struct.pack(">Q", unix_us & ~3) + data)
+        except (OSError, ValueError) as e:  # a full disk: keep flying, stop logging, say so once
+            self.failed = str(e)
+
+    def close(self) -> None:
+        try:
+            self._f.close()
+        except OSError as e:
+            self.failed = self.failed or str(e)
+
+
+class MavlinkVehicle:
+    def __init__(
+        self,
+        firmware: Firmware,
+        frame: LocalFrame,
+        urls: list[str],
+        *,
+        boot_unix_s: float,
+        tlog: str | Path | None = None,
+        signing_passphrase: str | None = None,
+        param_store=None,
+    ) -> None:
+        from bridge.mavlink.commands import CommandService
+        from bridge.mavlink.params import ParamService
+        from bridge.mavlink.setpoints import SetpointService
+        from bridge.mavlink.telemetry import Telemetry
+
+        self.fw = firmware
+        self.frame = frame
+        self.sysid = int(firmware.params["MAV_SYS_ID"])
+        self.compid = int(firmware.params["MAV_COMP_ID"])
+        self.boot_unix_s = boot_unix_s
+        self.counters = MavCounters()
+        self.last_handler_error: str | None = None
+        self.links: list[Link] = []
+        try:
+            for url in urls:
+                self.links.append(open_link(url, self.sysid, self.compid))
+        except Exception:
+            self.close()
+            raise
+        self.tlog = TLog(tlog) if tlog else None
+        self.key = signing_key(signing_passphrase) if signing_passphrase else None
+        self._ready: set[int] = set()  # channels set up (signing)
+        self.params = ParamService(self, param_store)
+        self.commands = CommandService(self)
+        self.telemetry = Telemetry(self)
+        self.setpoints = SetpointService(self)
+        self._event_cursor = 0
+        self._statustext_id = 0
+        self._last_mode: tuple[ModeId, bool] | None = None
+        self.now_s = 0.0
+        self.load_source: Callable[[], float] | None = None  # the loop's busy fraction, from its owner
+        self._handlers: dict[str, Callable[[Channel, object, float], None]] = {
+            "HEARTBEAT": self._on_heartbeat,
+            "TIMESYNC": self._on_timesync,
+            "PING": self._on_ping,
+            "SETUP_SIGNING": self._on_setup_signing,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
+            "REQUEST_DATA_STREAM": lambda ch, m, t: None,  # legacy (MAVProxy); rates are SET_MESSAGE_INTERVAL's
+            "RADIO_STATUS": lambda ch, m, t: None,
+            **self.params.handlers(),
+            **self.commands.handlers(),
+            **self.setpoints.handlers(),
+        }
+
+    # ---- plumbing ---------------------------------------------------------------------------
+    def tasks(self, rate_hz: int) -> tuple[Task, Task]:
+        return Task("mavlink_in", rate_hz, self.receive), Task("mavlink_out", rate_hz, self.transmit)
+
+    @property
+    def channels(self) -> list[Channel]:
+        return [ch for link in self.links for ch in link.channels]
+
+    def unix_us(self, now_s: float) -> int:
+        return int(round((self.boot_unix_s + now_s) * 1e6))
+
+    def _setup(self, ch: Channel) -> None:
+        if id(ch) in self._ready:
+            return
+        self._ready.add(id(ch))
+        if self.key:
+            self._sign(ch, self.key)
+
+    def _sign(self, ch: Channel, key: bytes | None) -> None:
+        s = ch.mav.signing
+        if key is None:
+            s.secret_key = None
+            s.sign_outgoing = False
+            s.allow_unsigned_callback = None
+            return
+        s.secret_key = key
+        s.sign_outgoing = True
+        s.link_id = len(self._ready) & 0xFF
+        s.timestamp = max(s.timestamp, int((self.boot_unix_s + self.now_s - SIGNING_EPOCH_UNIX_S) * 1e5))
+        s.allow_unsigned_callback = None  # strict: unsigned and badly signed packets are rejected
+
+    def send(self, ch: Channel, msg) -> None:
+        self._setup(ch)
+        try:
+            ch.mav.send(msg)
+        except Exception as e:  # a field out of range for its type: a bug on our side, never fatal
+            self.counters.handler_errors += 1
+            self.last_handler_error = f"sending {msg.get_type()}: {e}"
+            return
+        self.counters.messages_out += 1
+        if self.tlog:
+            self.tlog.write(self.unix_us(self.now_s), msg.get_msgbuf())
+
+    def broadcast(self, msg) -> None:
+        for ch in self.channels:
+            self.send(ch, msg)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+        if getattr(self, "tlog", None):
+            self.tlog.close()
+
+    # ---- input ------------------------------------------------------------------------------
+    def receive(self, now_s: float) -> None:
+        self.now_s = now_s
+        for link in self.links:
+            for ch, data in link.poll():
+                self._setup(ch)
+                for msg in ch.parse(data):
+                    self._dispatch(ch, msg, now_s)
+
+    def _dispatch(self, ch: Channel, msg, now_s: float) -> None:
+        c = self.counters
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            if "signature" in str(getattr(msg, "reason", "")).lower():
+                c.signature_rejected += 1
+            else:
+                c.bad_data += 1
+            return
+        if kind.startswith("UNKNOWN_"):
+            c.unknown_ids += 1
+            return
+        c.messages_in += 1
+        if self.tlog:
+            self.tlog.write(self.unix_us(now_s), msg.get_msgbuf())
+        handler = self._handlers.get(kind)
+        if handler is None:
+            c.unhandled += 1
+            return
+        ts = getattr(msg, "target_system", None)
+        tc = getattr(msg, "target_component", None)
+        if (ts not in (None, 0, self.sysid)) or (tc not in (None, 0, self.compid)):
+            c.not_for_us += 1
+            return
+        try:
+            handler(ch, msg, now_s)
+        except Exception as e:  # noqa: BLE001 - a bad packet must never stop the loop
+            c.handler_errors += 1
+            if self.last_handler_error is None:
+                print(f"auvemu: mavlink: error handling {kind} from {ch.name}: {type(e).__name__}: {e}",
+                      file=sys.stderr)
+            self.last_handler_error = f"{kind}: {type(e).__name__}: {e}"
+
+    def _on_heartbeat(self, ch: Channel, msg, now_s: float) -> None:
+        if msg.type == M.MAV_TYPE_GCS:
+            self.fw.gcs_heartbeat(now_s)
+
+    def _on_timesync(self, ch: Channel, msg, now_s: float) -> None:
+        if msg.tc1 == 0:  # a request: answer with our time, mirroring theirs
+            self.send(ch, M.MAVLink_timesync_message(int(round(now_s * 1e9)), msg.ts1))
+
+    def _on_ping(self, ch: Channel, msg, now_s: float) -> None:
+        if msg.target_system == 0:  # a request (MAVSDK pings every 5 s)
+            self.send(ch, M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_setup_signing(self, ch: Channel, msg, now_s: float) -> None:
+        """Set (or, all zeros, remove) the signing key. Once a key is set only a signed
+        SETUP_SIGNING can change it; this handler only runs for accepted packets."""
+        key = bytes(msg.secret_key)
+        if self.key is not None and not msg.get_signed():
+            self.counters.signature_rejected += 1
+            return
+        self.key = None if not any(key) else key
+        for c in self.channels:
+            self._sign(c, self.key)
+        self.statustext("notice", "Signing disabled" if self.key is None else "Signing key set")
+
+    def _on_ftp(self, ch: Channel, msg, now_s: float) -> None:
+        """No MAVLink FTP here: NAK every request (FileNotFound) so clients fall back at once
+        (MAVProxy tries FTP for parameters first and waits 11 s otherwise)."""
+        payload = bytes(msg.payload)
+        if len(payload) < 12:
+            return
+        seq, session, opcode = struct.unpack_from("<HBB", payload)
+        if opcode in (128, 129):  # an ACK or NAK: not a request
+            return
+        reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, 129, 1, opcode, 0, 0, 0) + bytes([10])
+        self.send(ch, M.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply.ljust(251, b"\0"))))
+
+    # ---- output -----------------------------------------------------------------------------
+    def statustext(self, severity: str, text: str) -> None:
+        data = text.encode("utf-8", "replace")
+        sev = SEVERITY.get(severity, 6)
+        if len(data) <= STATUSTEXT_CHUNK:
+            self.broadcast(M.MAVLink_statustext_message(sev, data, 0, 0))
+            return
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [data[i:i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
+        for i, chunk in enumerate(chunks):
+            self.broadcast(M.MAVLink_statustext_message(sev, chunk, self._statustext_id, i))
+
+    def heartbeat_message(self):
+        fw = self.fw
+        mode = fw.mode
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if fw.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if mode != ModeId.MANUAL:
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        else:
+            base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if mode in (ModeId.GUIDED, ModeId.AUTO):
+            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if mode == ModeId.AUTO:
+            base |= M.MAV_MODE_FLAG_AUTO_ENABLED
+        state = {"standby": M.MAV_STATE_STANDBY, "active": M.MAV_STATE_ACTIVE,
+                 "critical": M.MAV_STATE_CRITICAL}[fw.system_state]
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base, int(mode), state, 3)
+
+    def current_mode_message(self):
+        mode = self.fw.mode
+        return M.MAVLink_current_mode_message(STANDARD_MODE.get(mode, M.MAV_STANDARD_MODE_NON_STANDARD),
+                                              int(mode), int(self.fw._pending_mode or mode))
+
+    def available_modes_messages(self, index: int = 0) -> list:
+        modes = sorted(MODES, key=int)
+        out = []
+        for i, m in enumerate(modes, 1):
+            if index and i != index:
+                continue
+            props = 0 if MODES[m].user_selectable else M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
+            out.append(M.MAVLink_available_modes_message(len(modes), i, STANDARD_MODE.get(m, 0), int(m), props,
+                                                         MODE_NAMES[m].encode()))
+        return out
+
+    def transmit(self, now_s: float) -> None:
+        self.now_s = now_s
+        tick = round(now_s * self.fw.rate_hz)
+        if tick % self.fw.rate_hz == 0:
+            self.broadcast(self.heartbeat_message())
+        events = self.fw.events
+        while self._event_cursor < len(events):
+            ev = events[self._event_cursor]
+            self._event_cursor += 1
+            self.statustext(ev.severity, ev.text)
+        state = (self.fw.mode, self.fw.armed)
+        if state != self._last_mode:
+            if self._last_mode is not None and state[0] != self._last_mode[0]:
+                self.broadcast(self.current_mode_message())
+            self._last_mode = state
+        self.params.transmit(now_s)
+        self.telemetry.transmit(now_s)
+
+    def status(self) -> dict:
+        return {
+            "links": [{"url": link.url, "address": link.address, "peers": len(link.channels),
+                       **asdict(link.counters)} for link in self.links],
+            **self.counters.as_dict(),
+            "signing": self.key is not None,
+            "tlog": None if self.tlog is None else {"path": str(self.tlog.path), "failed": self.tlog.failed},
+        }
+
+
+def finite(*xs: float) -> bool:
+    return all(isinstance(x, (int, float)) and math.isfinite(x) for x in xs)
