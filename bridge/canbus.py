@@ -1,6 +1,7 @@
 """Choosing and opening the CAN bus, and logging its frames with python-can's own loggers.
 
-A bus is named `INTERFACE:CHANNEL`, e.g. `virtual:auvemu`, `remote:ws://127.0.0.1:54701/`
+A bus is named `INTERFACE:CHANNEL`, e.g. `loopback` (in-process, the default for lockstep runs:
+see bridge/loopback.py), `virtual:auvemu` (python-can's own), `remote:ws://127.0.0.1:54701/`
 (python-can-remote), `socketcan:can0` or `slcan:/dev/ttyACM0`; `memory` selects the in-memory
 twin (no CAN framing at all, the benchmark's "core" layer). The interface is any that python-can
 knows.
@@ -15,6 +16,7 @@ from pathlib import Path
 import can
 
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv")
+IN_PROCESS = ("memory", "loopback", "virtual")
 BITRATE = 1_000_000
 _unique = itertools.count(1)
 
@@ -34,8 +36,12 @@ class BusSpec:
 
     @property
     def synchronous(self) -> bool:
-        """python-can's virtual bus delivers a frame to the other buses before send() returns."""
-        return self.interface in ("memory", "virtual")
+        """These buses deliver a frame to the other buses before send() returns."""
+        return self.interface in IN_PROCESS
+
+    @property
+    def in_process(self) -> bool:
+        return self.interface in IN_PROCESS
 
     def __str__(self) -> str:
         return self.interface if self.channel is None else f"{self.interface}:{self.channel}"
@@ -47,7 +53,7 @@ def parse_bus_spec(text: str) -> BusSpec:
     iface = iface.strip()
     if not iface:
         raise BusSpecError(f"--can {text!r}: expected INTERFACE:CHANNEL, e.g. virtual:auvemu or socketcan:can0")
-    known = set(can.interfaces.VALID_INTERFACES) | {"memory"}
+    known = set(can.interfaces.VALID_INTERFACES) | {"memory", "loopback"}
     if iface not in known:
         raise BusSpecError(f"--can {text!r}: unknown interface {iface!r}; python-can knows {', '.join(sorted(known))}")
     if iface == "memory":
@@ -55,14 +61,21 @@ def parse_bus_spec(text: str) -> BusSpec:
             raise BusSpecError(f"--can {text!r}: the memory bus takes no channel")
         return BusSpec("memory")
     if not sep or not channel:
-        if iface == "virtual":
-            return BusSpec("virtual")
+        if iface in ("virtual", "loopback"):
+            return BusSpec(iface)
         raise BusSpecError(f"--can {text!r}: interface {iface} needs a channel, e.g. {iface}:can0")
     return BusSpec(iface, channel)
 
 
-def open_bus(spec: BusSpec, channel: str | None = None) -> can.BusABC:
-    """A python-can bus for `spec`; `channel` overrides the spec's (a private virtual channel)."""
+def open_bus(spec: BusSpec, channel=None) -> can.BusABC:
+    """A python-can bus for `spec`; `channel` overrides the spec's (a private virtual channel name,
+    or the LoopbackChannel object of a loopback bus)."""
+    if spec.interface == "loopback":
+        from bridge.loopback import LoopbackBus, LoopbackChannel
+
+        if not isinstance(channel, LoopbackChannel):
+            raise BusSpecError("--can loopback: the loopback bus only joins buses within one process")
+        return LoopbackBus(channel)
     ch = channel or spec.channel
     kwargs: dict = {}
     if spec.interface == "virtual":
@@ -77,8 +90,13 @@ def open_bus(spec: BusSpec, channel: str | None = None) -> can.BusABC:
         raise BusSpecError(f"--can {spec}: cannot open the bus: {e}") from None
 
 
-def private_channel(base: str = "auvemu") -> str:
-    """A virtual channel name no other simulation in this process uses."""
+def private_channel(base: str = "auvemu", interface: str = "virtual"):
+    """A channel no other simulation in this process uses: a virtual channel name, or a new
+    LoopbackChannel."""
+    if interface == "loopback":
+        from bridge.loopback import LoopbackChannel
+
+        return LoopbackChannel(f"{base}-{next(_unique)}")
     return f"{base}-{next(_unique)}"
 
 

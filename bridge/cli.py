@@ -13,6 +13,10 @@ import os
 import sys
 from pathlib import Path
 
+# The firmware's linear algebra is on 4×4 matrices at design time; a BLAS thread pool only adds
+# threads that spin on this 2-core class of machine and disturb the loop's timing.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 EXIT_USAGE = 2
 EXIT_BUG = 3
 
@@ -276,7 +280,7 @@ def cmd_params(args) -> int:
 def cmd_bench(args) -> int:
     from bridge.bench import run_bench
 
-    result = run_bench(quick=args.quick, repeats=args.repeats)
+    result = run_bench(quick=args.quick, repeats=args.repeats, realtime_s=args.realtime)
     print(json.dumps(result, indent=None if args.compact else 2))
     return 0
 
@@ -340,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="fewer, shorter runs (for smoke tests)")
     b.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is reported")
     b.add_argument("--compact", action="store_true", help="one-line JSON")
+    b.add_argument("--realtime", type=float, metavar="S",
+                   help="length of the real-time run with a ground station (default 60 s; 3 s with --quick; 0 skips)")
     b.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("params", help="the parameter table; export or import parameter files",

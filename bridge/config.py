@@ -171,8 +171,9 @@ SCHEMA: dict = {
                                    doc="the loop rate divided by the largest whole number that keeps it ≥ 10 Hz"),
     },
     "bus": {
-        "interface": Leaf("str", "virtual", doc="memory, or a python-can interface: virtual, remote, socketcan, ..."),
-        "channel": Leaf("str", None, nullable=True, doc="virtual: a private channel; others need one"),
+        "interface": Leaf("str", "loopback", doc="memory, loopback, or a python-can interface: virtual, remote, "
+                                                 "socketcan, ..."),
+        "channel": Leaf("str", None, nullable=True, doc="loopback and virtual: a private channel; others need one"),
         "wait_s": Leaf("float", 2.0, 0.01, 600.0, "s",
                        doc="lockstep over an asynchronous bus: longest wall-clock wait for the peer each tick"),
     },
@@ -244,7 +245,7 @@ class SimConfig:
     substeps: int = 1
     nav_noise: NavNoise = NavNoise()
     esc_status_rate_hz: float | None = None
-    bus: BusSpec = BusSpec("virtual")
+    bus: BusSpec = BusSpec("loopback")
     bus_wait_s: float = 2.0
     sources: tuple[str, ...] = field(default=(), compare=False)
 

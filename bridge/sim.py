@@ -201,10 +201,15 @@ class Simulation:
             self.layers = ("core",)
             self.can_channel = None
         else:
-            self.can_channel = self.bus_spec.channel or private_channel()
+            if self.bus_spec.interface == "loopback":
+                self.can_channel = private_channel(self.bus_spec.channel or "auvemu", "loopback")
+                ch_name = self.can_channel.name
+            else:
+                self.can_channel = self.bus_spec.channel or private_channel()
+                ch_name = self.can_channel
             ch = self.can_channel
-            fw_port = CanPort(open_bus(self.bus_spec, ch), ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch)
-            board_port = CanPort(open_bus(self.bus_spec, ch), None, BOARD_RX, channel=ch)
+            fw_port = CanPort(open_bus(self.bus_spec, ch), ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch_name)
+            board_port = CanPort(open_bus(self.bus_spec, ch), None, BOARD_RX, channel=ch_name)
             self._ports = [fw_port, board_port]
             for port in self._ports:
                 port.frame_cap = max(64, int(2 * LINE_RATE_FRAMES_PER_S / self.rate_hz))

@@ -94,11 +94,16 @@ def test_compare_runs_every_controller(tmp_path):
 def test_bench_prints_json():
     r = auvemu("bench", "--quick")
     out = json.loads(r.stdout)
-    assert {"results", "machine"} <= set(out)
+    assert {"results", "machine", "codec_us_per_tick", "realtime", "startup_to_first_heartbeat_s"} <= set(out)
     for res in out["results"]:
         assert {"name", "plant", "layers", "rate_hz", "ticks", "ticks_per_s", "realtime_factor"} <= set(res)
         assert res["ticks_per_s"] > 0 and res["realtime_factor"] == pytest.approx(res["ticks_per_s"] / 50, rel=0.01)
     assert {r["plant"] for r in out["results"]} == {"linear", "nps_auv2"}
+    assert {tuple(r["layers"]) for r in out["results"]} == {("core",), ("core", "bus"), ("core", "bus", "mavlink")}
+    rt = out["realtime"]
+    assert rt["overruns"] >= 0 and rt["tick_period_error_ms"]["p99_ms"] >= 0 and rt["peak_rss_mb"] > 10
+    assert out["startup_to_first_heartbeat_s"] > 0
+    assert out["codec_us_per_tick"]["ours_encode_us"] < out["codec_us_per_tick"]["pydronecan_encode_us"]
 
 
 def test_unwritable_output_is_a_one_line_error(tmp_path):

@@ -31,8 +31,9 @@ def test_package_does_not_import(pkg, forbidden):
 
 
 def test_only_the_scheduler_reads_the_wall_clock():
-    """time.time/monotonic/perf_counter appear only in the scheduler and the benchmark helpers."""
-    allowed = {"autopilot/scheduler.py", "bridge/dronecan/bench_codec.py"}
+    """time.time/monotonic/perf_counter appear only in the scheduler and the benchmarks (which
+    measure the emulator from outside, as a user's stopwatch would)."""
+    allowed = {"autopilot/scheduler.py", "bridge/dronecan/bench_codec.py", "bridge/bench.py"}
     offenders = []
     for pkg in ("autopilot", "plant", "bridge"):
         for path in (ROOT / pkg).rglob("*.py"):

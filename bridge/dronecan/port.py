@@ -124,6 +124,7 @@ class CanPort:
         channel: str | None = None,
     ) -> None:
         self.bus = bus
+        self._drain = getattr(bus, "drain", None)  # LoopbackBus: read everything at once
         self.channel = channel  # written on transmitted frames (and so into logs)
         self.node_id = node_id
         self.now_s = 0.0  # simulated time stamped on sent frames; the owner keeps it current
@@ -176,36 +177,43 @@ class CanPort:
         decoders = _DECODERS
         waiting = until is not None
         budget = self.frame_cap
-        recv = self.bus.recv
         log = self._log if self._log_rx else None
         n = 0
         bad = 0
+        drain = self._drain
         while n < budget:
-            try:
-                frame = recv(wait_s if waiting else 0.0)
-            except (can.CanError, OSError, ValueError):
-                bad += 1
-                break
-            if frame is None:
-                break
-            n += 1
-            if log is not None:
-                log(frame)
-            if frame.is_error_frame or frame.is_remote_frame or not frame.is_extended_id:
-                bad += 1
-                continue
-            transfer = feed(frame.arbitration_id, frame.data, frame.timestamp)
-            if transfer is None:
-                continue
-            try:
-                msg = decoders[transfer.dtid](transfer.payload)
-            except DecodeError:
-                self.counters.decode_errors += 1
-                continue
-            rx = Received(transfer.source_node_id, msg, transfer.timestamp_s)
-            out.append(rx)
-            if waiting and until(rx):
-                waiting = False
+            if drain is not None and not waiting:
+                frames = drain(budget - n)  # in-process fast path: everything that has arrived
+                if not frames:
+                    break
+            else:
+                try:
+                    frame = self.bus.recv(wait_s if waiting else 0.0)
+                except (can.CanError, OSError, ValueError):
+                    bad += 1
+                    break
+                if frame is None:
+                    break
+                frames = (frame,)
+            for frame in frames:
+                n += 1
+                if log is not None:
+                    log(frame)
+                if frame.is_error_frame or frame.is_remote_frame or not frame.is_extended_id:
+                    bad += 1
+                    continue
+                transfer = feed(frame.arbitration_id, frame.data, frame.timestamp)
+                if transfer is None:
+                    continue
+                try:
+                    msg = decoders[transfer.dtid](transfer.payload)
+                except DecodeError:
+                    self.counters.decode_errors += 1
+                    continue
+                rx = Received(transfer.source_node_id, msg, transfer.timestamp_s)
+                out.append(rx)
+                if waiting and until(rx):
+                    waiting = False
         c = self.counters
         c.frames_received += n
         c.messages_received += len(out)
