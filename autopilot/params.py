@@ -98,7 +98,12 @@ def _p(name, default, unit, lo, hi, yaml, doc, **kw) -> ParamDef:
     return ParamDef(name=name, default=default, unit=unit, min=lo, max=hi, yaml=yaml, doc=doc, **kw)
 
 
+PARAM_TABLE_VERSION = 1  # bumped whenever names, order or meanings change
+
 PARAMS: tuple[ParamDef, ...] = (
+    _p("SYS_PARAM_VER", PARAM_TABLE_VERSION, "", 0, 1e6, "param_table_version",
+       "version of this parameter table (read-only; ground stations can tell tables apart)",
+       integer=True, readonly=True),
     # Loop
     _p("LOOP_RATE_HZ", 50, "Hz", 10, 400, "rate_hz", "control loop rate", integer=True, reboot_required=True),
     # Controller choice
@@ -202,7 +207,7 @@ class Params:
         self._values: dict[str, float | int] = {p.name: p.default for p in self.table}
         self.version = 0  # incremented on every accepted change; the firmware re-reads on change
         for name, value in (values or {}).items():
-            self.set(name, value)
+            self.set(name, value, allow_readonly=True)
 
     def __getitem__(self, name: str) -> float | int:
         return self._values[name]

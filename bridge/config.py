@@ -336,6 +336,8 @@ def _check_autopilot(data: Any, source: str) -> dict[str, float | int]:
             near = difflib.get_close_matches(rel, list(BY_YAML), n=1)
             hint = f" (did you mean 'autopilot.{near[0]}'?)" if near else ""
             raise ConfigError(f"{source}: {kp}: unknown key{hint}; see `auvemu params list` for the allowed keys")
+        if p.readonly:
+            raise ConfigError(f"{source}: {kp}: {p.name} is read-only; remove the key")
         try:
             out[p.name] = p.coerce(value)
         except ValueError as e:

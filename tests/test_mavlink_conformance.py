@@ -129,6 +129,7 @@ def test_param_set_takes_effect_without_a_rudder_jump_and_persists(tmp_path):
     (b"LOOP_RATE_HZ", 55.5, M.MAV_PARAM_TYPE_REAL32, "not allowed"),
     (b"HSM_BETA", i2f(2), M.MAV_PARAM_TYPE_INT32, "REAL32"),
     (b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32, "no such parameter"),
+    (b"SYS_PARAM_VER", i2f(9), M.MAV_PARAM_TYPE_INT32, "read-only"),
 ])
 def test_refused_param_set_answers_the_old_value_and_says_why(mav_client, name, value, ptype, why):
     c = mav_client
@@ -523,6 +524,27 @@ def test_gcs_failsafe_on_heartbeat_loss_and_recovery(mav_client):
     c.step(1.5)
     assert c.emu.firmware.mode == ModeId.GUIDED and not c.emu.firmware.gcs_failsafe
     assert any("Failsafe cleared" in t for t in statustexts(c))
+
+
+@pytest.mark.parametrize("action, expect", [("neutral", "neutral"), ("disarm", "disarm")])
+def test_gcs_failsafe_actions(mav_client, action, expect):
+    c = mav_client
+    value = {"neutral": 2, "disarm": 3}[action]
+    c.mav.param_set_send(1, 1, b"FS_GCS_ACTION", i2f(value), M.MAV_PARAM_TYPE_INT32)
+    guided_armed(c)
+    c.command(M.MAV_CMD_CONDITION_YAW, 60, 0, 0, 0)
+    c.step(2.0)
+    c.heartbeat = False
+    timeout = c.emu.params["FS_GCS_TIMEOUT"]
+    c.step(timeout + 0.5)
+    fw = c.emu.firmware
+    assert fw.gcs_last_heartbeat_s is not None
+    lost_at = [e.t for e in fw.events if "Failsafe: ground station lost" in e.text][0]
+    assert lost_at - fw.gcs_last_heartbeat_s == pytest.approx(timeout, abs=0.03)  # detected in simulated time
+    if expect == "neutral":
+        assert fw.mode == ModeId.FAILSAFE and fw.status.rudder_cmd_rad == 0.0 and fw.armed
+    else:
+        assert not fw.armed and c.emu.sim.board.esc.command_radps == 0.0
 
 
 def test_gcs_failsafe_counts_any_system_id(auvemu_vehicle):

@@ -18,6 +18,7 @@ import time
 
 import pytest
 
+from autopilot.params import PARAMS
 from bridge import paramfile
 from bridge.metrics import leg_metrics
 
@@ -128,7 +129,7 @@ def test_mavproxy_flies_the_vehicle(tmp_path):
     mp = Console(f"tcp:127.0.0.1:{port}")
     try:
         mp.expect("Detected vehicle 1:1")
-        mp.expect("Received 60 parameters")  # every parameter, by the exact param_count
+        mp.expect(f"Received {len(PARAMS)} parameters")  # every parameter, by the exact param_count
         mp.send("param set HSM_K_SW 0.4")
         mp.send("mode GUIDED")  # MAVProxy names a submarine's modes by ArduSub's table: GUIDED is 4
         mp.expect("DO_SET_MODE: ACCEPTED")
