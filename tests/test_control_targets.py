@@ -71,12 +71,13 @@ def test_hosmc_beats_the_papers_hosmc(rate):
 
 
 def test_hosmc_rejects_a_yaw_disturbance_the_papers_hosmc_cannot():
-    """The paper's surface leaves a steady error under a constant yaw moment (its sway term); the
-    integral action of `hosmc` does not."""
+    """Under a constant yaw moment the paper's HOSMC ends about 2° off: its equivalent control uses
+    the design model's ṙ, which does not know the disturbance, so s_c (and with it s and ψ̃) must
+    stay away from zero to balance it. The integral action of `hosmc` leaves no error."""
     ov = {"environment__yaw_moment_Nm": DISTURBANCE_NM}
     paper = leg(autopilot__controller="hosmc_paper", autopilot__hosmc_paper__switching="sat", **ov)
     ours = leg(autopilot__controller="hosmc", **ov)
-    assert abs(paper["steady_state_error_deg"]) > 0.05
+    assert paper["steady_state_error_deg"] == pytest.approx(1.97, abs=0.05)
     assert abs(ours["steady_state_error_deg"]) <= 0.01
 
 
