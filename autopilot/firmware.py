@@ -116,7 +116,7 @@ class Firmware:
         self.failsafe_neutral = False
         self._mode_before_failsafe: ModeId | None = None
         self._cruise_raw = self._esc_raw()
-        self.mission_executor = MissionExecutor(self.mission) if self.mission else None
+        self.mission_executor = MissionExecutor(self.mission, self.frame) if self.mission else None
         self._needs_reset = True
         self._last_output = ControlOutput(0.0, 0.0, 0.0, 0.0)
         self._pending_mode: ModeId | None = None
@@ -231,9 +231,28 @@ class Firmware:
             return "critical"
         return "active" if self.armed else "standby"
 
-    def load_mission(self, mission: Mission) -> None:
-        self.mission = mission
-        self.mission_executor = MissionExecutor(mission)
+    def load_mission(self, mission: Mission, now_s: float) -> None:
+        """Replace the mission as a whole (an upload that completed). In AUTO the new one starts
+        from its first item; an empty mission clears, and AUTO falls back to HEADING_HOLD."""
+        old = self.mission_executor
+        self.mission = mission if mission.items else None
+        self.mission_executor = MissionExecutor(mission, self.frame) if mission.items else None
+        if old is not None and self.mode == ModeId.AUTO:
+            if self.mission_executor is None:
+                self._pending_mode = ModeId.HEADING_HOLD
+            else:
+                self.mission_executor.resume(now_s)
+        self.event(now_s, "info", f"Mission: {len(mission.items)} items" if mission.items else "Mission cleared")
+
+    def set_mission_current(self, index: int, now_s: float) -> str | None:
+        ex = self.mission_executor
+        if ex is None:
+            return "no mission loaded"
+        if not 0 <= index < len(ex.mission.items):
+            return f"item {index} does not exist; the mission has {len(ex.mission.items)}"
+        ex.set_current(index)
+        self.event(now_s, "info", f"Mission current item {index}")
+        return None
 
     # ---- the control task ----------------------------------------------------------------
     def _dispatch(self, rx: Received, now_s: float) -> None:
@@ -359,6 +378,7 @@ class Firmware:
             self.event(now_s, "warning", f"Mode {mode.name} refused: {refusal}")
             return
         if mode != self.mode:
+            MODES[self.mode].leave(self, now_s)
             self.event(now_s, "info", f"Mode {mode.name}")
         self.mode = mode
         self._needs_reset = True

@@ -48,6 +48,9 @@ class Mode:
         """None to accept, or the reason for refusing."""
         return None
 
+    def leave(self, fw: Firmware, now_s: float) -> None:
+        """Called when another mode takes over."""
+
     def run(self, fw: Firmware, est: Estimate, now_s: float) -> Demand:
         raise NotImplementedError
 
@@ -106,10 +109,14 @@ class Auto(Mode):
     def enter(self, fw, est):
         if fw.mission_executor is None or not fw.mission_executor.mission.items:
             return "no mission loaded"
+        fw.mission_executor.resume(est.t)
         return None
 
+    def leave(self, fw, now_s):
+        fw.mission_executor.pause(now_s)
+
     def run(self, fw, est, now_s):
-        sp = fw.mission_executor.heading_setpoint(now_s, est.psi)
+        sp = fw.mission_executor.step(fw, est, now_s)
         fw.setpoint_rad = sp
         return Demand(setpoint_rad=sp)
 

@@ -69,11 +69,20 @@ def cmd_mission(args) -> int:
     if args.log:
         write_csv(args.log, run.sim.recorder.rows)
     if args.plot:
-        plot_run(args.plot, run.columns, f"{cfg.name}: {run.report['controller']} on {cfg.plant_name}")
+        wps = run.report.get("waypoints")
+        if wps:
+            for w in wps:
+                w["default_radius_m"] = run.sim.params["GUID_WP_RADIUS"]
+        plot_run(args.plot, run.columns, f"{cfg.name}: {run.report['controller']} on {cfg.plant_name}", wps,
+                 (cfg.initial.north_m, cfg.initial.east_m))
+        for w in wps or []:
+            w.pop("default_radius_m")
     if args.json:
         print(json.dumps(run.report, allow_nan=False))
     else:
         print("\n".join(summary_lines(run.report)))
+        if not run.finished:
+            print(f"mission     NOT finished: stopped at max_duration_s ({cfg.max_duration_s:g} s)")
         for label, path in (("log", args.log), ("plot", args.plot), ("CAN log", args.can_log)):
             if path:
                 print(f"{label:<11} {path}")

@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from autopilot.mission import HeadingLeg, Mission
+from autopilot.mission import HeadingLeg, Hold, Mission, SpeedChange
 from autopilot.params import BY_YAML, PARAMS
 from plant.actuators import PropellerParams, RudderParams
 from plant.environment import Environment
@@ -25,6 +25,7 @@ from plant.linear import LinearHull
 from plant.nps_auv2 import NpsAuv2Hull
 from plant.vehicle import PlantParams
 from bridge.files import TextFileError, read_utf8
+from bridge.missionfile import item_from_yaml
 from bridge.canbus import BusSpec, BusSpecError, parse_bus_spec
 from bridge.nodes import NavNoise
 
@@ -158,6 +159,8 @@ SCHEMA: dict = {
         "rudder_deg": Leaf("float", 0.0, -45.0, 45.0, "deg"),
     },
     "duration_s": Leaf("float", None, 0.0, 1e7, "s", nullable=True, doc="run until the mission ends"),
+    "max_duration_s": Leaf("float", 3600.0, 1.0, 1e7, "s",
+                           doc="a mission without a fixed length stops here if it has not finished"),
     "sensors": {
         "nav": {
             "heading_noise_deg": Leaf("float", 0.0, 0.0, 30.0, "deg", doc="white noise, 1σ"),
@@ -182,7 +185,23 @@ SCHEMA: dict = {
 ITEM_SCHEMAS = {
     "heading": {
         "heading_deg": Leaf("float", None, -360.0, 360.0, "deg"),
+        "hold_s": Leaf("float", None, 0.01, 1e6, "s", nullable=True, doc="until settled"),
+        "rate_dps": Leaf("float", 0.0, 0.0, 30.0, "deg/s", doc="0: the controller's limit"),
+        "direction": Leaf("choice", "shortest", choices=("shortest", "cw", "ccw")),
+    },
+    "waypoint": {
+        "lat_deg": Leaf("float", None, -90.0, 90.0, "deg", nullable=True, doc="give north_m/east_m instead"),
+        "lon_deg": Leaf("float", None, -180.0, 180.0, "deg", nullable=True, doc="give north_m/east_m instead"),
+        "north_m": Leaf("float", None, -1e6, 1e6, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
+        "east_m": Leaf("float", None, -1e6, 1e6, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
+        "radius_m": Leaf("float", None, 0.5, 500.0, "m", nullable=True, doc="the GUID_WP_RADIUS parameter"),
+        "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
+        "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
+    },
+    "speed": {"speed_mps": Leaf("float", None, 0.0, 3.0, "m/s")},
+    "hold": {
         "hold_s": Leaf("float", None, 0.01, 1e6, "s"),
+        "command": Leaf("choice", "loiter_time", choices=("loiter_time", "delay"), doc="the MAVLink command"),
     },
 }
 
@@ -242,6 +261,7 @@ class SimConfig:
     mission: Mission
     events: tuple[SimEvent, ...] = ()
     duration_s: float | None = None
+    max_duration_s: float = 3600.0
     substeps: int = 1
     nav_noise: NavNoise = NavNoise()
     esc_status_rate_hz: float | None = None
@@ -254,9 +274,18 @@ class SimConfig:
         return self.plant.hull.name
 
     @property
-    def mission_duration_s(self) -> float:
-        """Sum of the mission's leg times (the end of the run unless duration_s says otherwise)."""
-        return sum(getattr(i, "hold_s", 0.0) for i in self.mission.items)
+    def mission_duration_s(self) -> float | None:
+        """The mission's length if every item is timed (heading legs with a hold time, holds,
+        speed changes); None if it has waypoints or legs that end when settled."""
+        total = 0.0
+        for i in self.mission.items:
+            if isinstance(i, (HeadingLeg, Hold)):
+                if i.hold_s is None:
+                    return None
+                total += i.hold_s
+            elif not isinstance(i, SpeedChange):
+                return None
+        return total
 
 
 # ---------------------------------------------------------------------------------------------
@@ -375,6 +404,16 @@ def _check_items(data: Any, source: str) -> list[tuple[str, dict]]:
                 if leaf.default is None and not leaf.nullable:
                     raise ConfigError(f"{source}: {path}.{kind}.{k}: missing; expected {leaf.allowed()}")
                 values[k] = leaf.default
+        if kind == "waypoint":
+            geo = values["lat_deg"] is not None or values["lon_deg"] is not None
+            local = values["north_m"] is not None or values["east_m"] is not None
+            pair = ("lat_deg", "lon_deg") if geo else ("north_m", "east_m")
+            if geo == local:
+                raise ConfigError(f"{source}: {path}.waypoint: give either lat_deg and lon_deg, or north_m and east_m")
+            missing = [k for k in pair if values[k] is None]
+            if missing:
+                raise ConfigError(f"{source}: {path}.waypoint.{missing[0]}: missing; a waypoint needs both "
+                                  f"{pair[0]} and {pair[1]}")
         items.append((kind, values))
     return items
 
@@ -515,9 +554,7 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
         "SPD_CRUISE": pl["surge_speed_mps"],
     }
     params = {**{p.name: p.default for p in PARAMS}, **vehicle_derived, **params}
-    mission_items = tuple(
-        HeadingLeg(math.radians(v["heading_deg"]), v["hold_s"]) for kind, v in items if kind == "heading"
-    )
+    mission_items = tuple(item_from_yaml(kind, v) for kind, v in items)
     sens = tree["sensors"]
     rate = int(params["LOOP_RATE_HZ"])
     esc_rate = sens["esc_status_rate_hz"]
@@ -541,6 +578,7 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
         mission=Mission(mission_items, name),
         events=tuple(sorted(events, key=lambda e: e.at_s)),
         duration_s=tree["duration_s"],
+        max_duration_s=tree["max_duration_s"],
         substeps=pl["substeps"],
         nav_noise=NavNoise(**sens["nav"]),
         esc_status_rate_hz=esc_rate,

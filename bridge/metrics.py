@@ -92,11 +92,18 @@ def rudder_before(cols: dict, first_row: int) -> float:
     return cols["rudder_cmd_deg"][first_row - 1] if first_row > 0 else cols["rudder_deg"][0]
 
 
-def mission_legs(cols: dict, rate_hz: float, legs) -> list[dict]:
-    """Per-leg metrics from a run's log columns; `legs` are the mission's HeadingLeg items."""
+ON_LINE_M = 1.0  # a vehicle is "on the line" once it has come this close to it
+
+
+def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
+    """Heading-leg metrics from a run's log columns, for the mission's HeadingLeg items."""
+    from autopilot.mission import HeadingLeg
+
     item = cols["item"]
     out = []
-    for i, leg in enumerate(legs):
+    for i, leg in enumerate(items):
+        if not isinstance(leg, HeadingLeg):
+            continue
         idx = np.nonzero(item == i)[0]
         if len(idx) == 0:
             continue
@@ -105,5 +112,41 @@ def mission_legs(cols: dict, rate_hz: float, legs) -> list[dict]:
             cols["t_s"][idx], cols["heading_deg"][idx], math.degrees(leg.heading_rad),
             cols["rudder_cmd_deg"][idx], rate_hz, before,
         )
+        m["item"] = i
         out.append(m)
+    return out
+
+
+def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
+    """Per-waypoint metrics from the plant's true track: the cross-track error to the line the
+    vehicle followed (from the previous waypoint, or from where it started), RMS and max over the
+    leg and RMS once on the line (after first coming within ON_LINE_M), and the time to reach."""
+    from autopilot.guidance import cross_track
+    from autopilot.mission import Waypoint
+
+    if executor is None:
+        return []
+    out = []
+    for i, wp in enumerate(executor.mission.items):
+        if not isinstance(wp, Waypoint):
+            continue
+        north, east = wp.position(frame)
+        entry = {
+            "item": i, "north_m": north, "east_m": east, "radius_m": wp.radius_m, "reached": i in executor.reached_s,
+            "time_to_reach_s": None, "cross_track_error_rms_m": None, "cross_track_error_max_m": None,
+            "cross_track_error_rms_on_line_m": None,
+        }
+        path = executor.paths.get(i)
+        idx = np.nonzero(cols["item"] == i)[0]
+        if path is not None and len(idx):
+            y = np.array([cross_track(path.start, path.end, n, e)[1]
+                          for n, e in zip(cols["north_m"][idx], cols["east_m"][idx])])
+            entry["cross_track_error_rms_m"] = float(np.sqrt(np.mean(y**2)))
+            entry["cross_track_error_max_m"] = float(np.max(np.abs(y)))
+            near = np.nonzero(np.abs(y) <= ON_LINE_M)[0]
+            if len(near):
+                entry["cross_track_error_rms_on_line_m"] = float(np.sqrt(np.mean(y[near[0]:] ** 2)))
+        if entry["reached"]:
+            entry["time_to_reach_s"] = executor.reached_s[i] - executor.started_s[i]
+        out.append(entry)
     return out

@@ -50,6 +50,16 @@ def summary_lines(report: dict) -> list[str]:
         )
     if not report["legs"]:
         lines.append("  (no heading legs)")
+    wps = report.get("waypoints") or []
+    if wps:
+        lines += ["", "item  waypoint (north, east)     reached  time to reach  cross-track RMS  max     RMS on line"]
+        for w in wps:
+            t = "-" if w["time_to_reach_s"] is None else f"{w['time_to_reach_s']:.1f} s"
+            rms = "-" if w["cross_track_error_rms_m"] is None else f"{w['cross_track_error_rms_m']:.2f} m"
+            mx = "-" if w["cross_track_error_max_m"] is None else f"{w['cross_track_error_max_m']:.2f} m"
+            on = "-" if w["cross_track_error_rms_on_line_m"] is None else f"{w['cross_track_error_rms_on_line_m']:.2f} m"
+            lines.append(f"{w['item']:>4}  ({w['north_m']:>9.1f}, {w['east_m']:>9.1f}) m  "
+                         f"{'yes' if w['reached'] else 'NO':>7}  {t:>13}  {rms:>15}  {mx:>7}  {on:>11}")
     return lines
 
 
@@ -121,11 +131,21 @@ def _save(fig, path: str | Path) -> None:
         raise OutputError(f"{p}: cannot write the plot: {e.strerror or e}") from None
 
 
-def plot_run(path: str | Path, cols: dict, title: str) -> None:
-    """The quantities of the paper's Figures 5–9 against time, in one PNG."""
+def plot_run(path: str | Path, cols: dict, title: str, waypoints: list[dict] | None = None,
+             start: tuple[float, float] | None = None) -> None:
+    """The quantities of the paper's Figures 5–9 against time, in one PNG; with waypoints, the
+    north/east track with the waypoints and their acceptance circles beside them."""
     plt = _pyplot()
     t = cols["t_s"]
-    fig, ax = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
+    if waypoints:
+        fig = plt.figure(figsize=(16, 11))
+        grid = fig.add_gridspec(5, 2, width_ratios=(1.1, 1.0))
+        ax = [fig.add_subplot(grid[i, 0]) for i in range(5)]
+        for a in ax[1:]:
+            a.sharex(ax[0])
+        _track(fig.add_subplot(grid[:, 1]), cols, waypoints, start)
+    else:
+        fig, ax = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
     ax[0].plot(t, cols["sway_mps"], color="tab:blue")
     ax[0].set_ylabel("sway v [m/s]")
     ax[0].set_title(f"{title}\n(paper Fig. 5–9: sway, yaw rate, heading, sliding surface, rudder)", fontsize=10)
@@ -150,6 +170,28 @@ def plot_run(path: str | Path, cols: dict, title: str) -> None:
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
+
+
+def _track(ax, cols: dict, waypoints: list[dict], start: tuple[float, float] | None) -> None:
+    import matplotlib.patches as patches
+
+    ax.plot(cols["east_m"], cols["north_m"], color="tab:blue", lw=1.2, label="track (truth)")
+    prev = start
+    for w in waypoints:
+        n, e = w["north_m"], w["east_m"]
+        if prev is not None:
+            ax.plot([prev[1], e], [prev[0], n], "--", color="grey", lw=0.8)
+        radius = w["radius_m"] or w.get("default_radius_m", 5.0)
+        ax.add_patch(patches.Circle((e, n), radius, fill=False, color="tab:red" if w["reached"] else "black"))
+        ax.plot(e, n, "o", color="tab:red" if w["reached"] else "black", ms=4)
+        ax.annotate(str(w["item"]), (e, n), textcoords="offset points", xytext=(5, 5), fontsize=8)
+        prev = (n, e)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_title("track, waypoints and acceptance circles (red: reached)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
 
 
 def plot_compare(path: str | Path, runs: list[tuple[str, dict, bool]], title: str) -> None:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from autopilot.params import CONTROLLERS, SWITCHING
 from bridge.config import SimConfig
-from bridge.metrics import mission_legs
+from bridge.metrics import mission_legs, waypoint_metrics
 from bridge.report import leg_json
 from bridge.sim import Simulation
 
@@ -22,9 +22,10 @@ def controller_label(params) -> str:
 
 @dataclass
 class MissionRun:
-    report: dict
+    report: dict  # the agreed JSON report
     sim: Simulation
     legs: list[dict]  # full metrics, including the step of each leg
+    finished: bool = True  # the mission reached its end (not cut by max_duration_s)
 
     @property
     def columns(self) -> dict:
@@ -33,15 +34,17 @@ class MissionRun:
 
 def run_mission(cfg: SimConfig, *, can_log: str | None = None, bus=None) -> MissionRun:
     with Simulation(cfg, can_log=can_log, bus=bus) as sim:
-        sim.run_mission()
+        finished = sim.run_mission()
     report, legs = mission_report(sim, cfg)
-    return MissionRun(report, sim, legs)
+    return MissionRun(report, sim, legs, finished)
 
 
 def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
     """The agreed report of a run (auvemu mission --json), and the full per-leg metrics."""
     sched = sim.scheduler
-    legs = mission_legs(sim.recorder.columns(), sim.rate_hz, cfg.mission.items)
+    cols = sim.recorder.columns()
+    legs = mission_legs(cols, sim.rate_hz, cfg.mission.items)
+    waypoints = waypoint_metrics(cols, sim.firmware.mission_executor, sim.frame)
     report = {
         "mission": cfg.name,
         "controller": controller_label(sim.params),
@@ -51,4 +54,6 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
         "legs": [leg_json(m) for m in legs],
         "loop": {"rate_hz": sim.rate_hz, "ticks": sched.tick, "overruns": sched.overruns},
     }
+    if waypoints:
+        report["waypoints"] = waypoints
     return report, legs

@@ -272,13 +272,23 @@ class Simulation:
             st.mission_index if st.mode == ModeId.AUTO and st.armed else -1,
         ))
 
-    def run_mission(self) -> None:
-        """Run the mission in lockstep from start to its end (or to duration_s)."""
+    def run_mission(self) -> bool:
+        """Run the mission in lockstep from its start to its end: its fixed length, duration_s, or
+        (waypoints, legs that end when settled) until it finishes, at most max_duration_s.
+        Returns whether the mission finished."""
         self.start_mission()
-        duration = self.cfg.duration_s
-        if duration is None:
-            duration = self.cfg.mission_duration_s
-        self.scheduler.run(until_s=duration)
+        duration = self.cfg.duration_s if self.cfg.duration_s is not None else self.cfg.mission_duration_s
+        if duration is not None:
+            self.scheduler.run(until_s=duration)
+            ex = self.firmware.mission_executor
+            return ex is None or ex.finished or duration == self.cfg.duration_s
+        fw = self.firmware
+        end = self.cfg.max_duration_s
+        stop_check = Task("mission_end", self.rate_hz, lambda t: self.scheduler.request_stop()
+                          if fw.mission_executor is None or fw.mission_executor.finished else None)
+        self.scheduler.add(stop_check)
+        self.scheduler.run(until_s=end)
+        return fw.mission_executor is None or fw.mission_executor.finished
 
     @property
     def now_s(self) -> float:

@@ -103,10 +103,26 @@ def test_safe_loading_refuses_python_tags(tmp_yaml):
 
 
 def test_items_need_one_kind_and_complete_fields(tmp_yaml):
-    assert "items[0]: needs exactly one of heading; got none" in load_error(tmp_yaml("items:\n  - {}\n"))
-    assert "items[0].heading.hold_s: missing" in load_error(tmp_yaml("items:\n  - heading: {heading_deg: 3}\n"))
+    assert "items[0]: needs exactly one of heading, waypoint, speed, hold; got none" in load_error(
+        tmp_yaml("items:\n  - {}\n"))
+    assert "items[0]: needs exactly one of heading, waypoint, speed, hold; got heading, speed" in load_error(
+        tmp_yaml("items:\n  - {heading: {heading_deg: 3}, speed: {speed_mps: 1}}\n"))
+    assert "items[0].heading.heading_deg: missing" in load_error(tmp_yaml("items:\n  - heading: {hold_s: 3}\n"))
     assert "items[1].turn: unknown key" in load_error(
         tmp_yaml("items:\n  - heading: {heading_deg: 3, hold_s: 5}\n  - turn: {}\n"))
+    assert "items[0].speed.speed_mps: 9 is out of range; expected a number in [0, 3] m/s" in load_error(
+        tmp_yaml("items:\n  - speed: {speed_mps: 9}\n"))
+
+
+def test_waypoints_need_one_position(tmp_yaml):
+    assert "give either lat_deg and lon_deg, or north_m and east_m" in load_error(
+        tmp_yaml("items:\n  - waypoint: {lat_deg: 36.8, north_m: 10}\n"))
+    assert "items[0].waypoint.lon_deg: missing; a waypoint needs both lat_deg and lon_deg" in load_error(
+        tmp_yaml("items:\n  - waypoint: {lat_deg: 36.8}\n"))
+    assert "items[0].waypoint.lat_deg: .nan" not in load_error(
+        tmp_yaml("items:\n  - waypoint: {lat_deg: .nan, lon_deg: 3}\n"))
+    assert "items[0].waypoint.lat_deg: nan is not allowed" in load_error(
+        tmp_yaml("items:\n  - waypoint: {lat_deg: .nan, lon_deg: 3}\n"))
 
 
 def test_events_are_checked(tmp_yaml):

@@ -17,7 +17,9 @@ With s_c = ṡ + β s and the augmented model (A_z, B_z), the second-order law i
     δ̇ = δ̇_r − (hᵀB_z)⁻¹ (hᵀA_z + β hᵀ) ż + K′ sat(s_c/Φ)
 
 (`design.hosmc` on the augmented model), integrated into δ with anti-windup at the rudder limit;
-the integrator of ψ̃ is frozen while the rudder is saturated. On the nominal model the error
+while the rudder is saturated the integrator of ψ̃ is frozen and the reference is moved onto the
+vehicle's state, so that neither winds up when a turn asks for more rudder than there is (a
+slowed-down vehicle in a hard turn). On the nominal model the error
 stays at zero and the rudder is δ_r; the sliding-mode feedback only corrects what the design
 model gets wrong.
 """
@@ -109,4 +111,7 @@ class Hosmc(HeadingController):
         self.delta = self.clamp_rudder(unclamped)
         if self.delta == unclamped:
             self.integral += self.dt * epsi
+        else:
+            # saturated: the reference follows the vehicle instead of running ahead (anti-windup)
+            self.reference.track(est.psi, est.r, est.r_dot, est.v)
         return ControlOutput(self.delta, s, s_c, ref.psi)

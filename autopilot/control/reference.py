@@ -69,6 +69,12 @@ class HeadingReference:
         self._x = (psi, r, a, v)
         self._locked_for = None
 
+    def track(self, psi: float, r: float, a: float, v: float) -> None:
+        """Move the reference onto the vehicle's state (keeping a planned turn): while the rudder
+        is saturated the vehicle cannot follow, and a reference that ran ahead would wind up."""
+        x = self._x
+        self._x = (x[0] + wrap_pi(psi - x[0]), r, a, v)
+
     def command_turn(self, direction: int, max_rate_radps: float | None) -> None:
         """The next setpoint is to be reached turning this way (0: the shorter way), no faster
         than max_rate_radps (None: the configured limit)."""

@@ -1,0 +1,365 @@
+"""Missions in every format: YAML, MAVLink mission items, QGroundControl `.plan`, QGC WPL 110.
+
+Everything goes through the firmware's one model (autopilot/mission.py), one item per MAVLink
+mission item:
+
+    heading   ⇄  MAV_CMD_CONDITION_YAW (115): p1 heading [deg], p2 turn-rate cap [deg/s, 0 = the
+                 vehicle's], p3 direction (−1 ccw, 0 shorter, 1 cw), p4 0 (absolute), and the hold
+                 time [s] in param 7 (z), which MAVLink leaves empty for this command; 0 means
+                 "until settled"
+    waypoint  ⇄  MAV_CMD_NAV_WAYPOINT (16): p2 acceptance radius [m] (0 = GUID_WP_RADIUS), in a
+                 global frame (latitude/longitude, z = −depth) or MAV_FRAME_LOCAL_NED (north/east
+                 metres about home)
+    speed     ⇄  MAV_CMD_DO_CHANGE_SPEED (178): p2 speed [m/s]
+    hold      ⇄  MAV_CMD_NAV_LOITER_TIME (19) or MAV_CMD_NAV_DELAY (93): p1 time [s]
+
+`from_item` validates an item as the mission protocol must: an unknown command is
+MAV_MISSION_UNSUPPORTED, a frame it cannot use MAV_MISSION_UNSUPPORTED_FRAME, a bad value the
+matching MAV_MISSION_INVALID_PARAMn — each with a one-line reason. YAML files are checked by
+bridge/config.py with the same rules, and name the file, the key path, the value and what is
+allowed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from autopilot.mission import HeadingLeg, Hold, Mission, MissionItem, SpeedChange, Waypoint
+from bridge.files import TextFileError, read_utf8
+
+# MAVLink numbers (common.xml), so that this module needs no dialect import
+CMD_NAV_WAYPOINT, CMD_NAV_LOITER_TIME, CMD_NAV_DELAY, CMD_CONDITION_YAW, CMD_DO_CHANGE_SPEED = 16, 19, 93, 115, 178
+FRAME_GLOBAL, FRAME_LOCAL_NED, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT = 0, 1, 2, 3
+FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT = 5, 6
+GLOBAL_FRAMES = {FRAME_GLOBAL: FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT: FRAME_GLOBAL_RELATIVE_ALT,
+                 FRAME_GLOBAL_INT: FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT_INT: FRAME_GLOBAL_RELATIVE_ALT}
+COMMAND_FRAMES = (FRAME_MISSION, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_INT,
+                  FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_LOCAL_NED)
+MISSION_UNSUPPORTED_FRAME, MISSION_UNSUPPORTED, MISSION_INVALID_PARAM1 = 2, 3, 6  # MAV_MISSION_RESULT
+SPEED_RANGE = (0.0, 3.0)  # m/s, SPD_CRUISE's range
+COMMAND_NAMES = {CMD_NAV_WAYPOINT: "NAV_WAYPOINT", CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME", CMD_NAV_DELAY: "NAV_DELAY",
+                 CMD_CONDITION_YAW: "CONDITION_YAW", CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
+
+
+class MissionFileError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class RawItem:
+    """A mission item's content, as MISSION_ITEM carries it: x, y are degrees in global frames and
+    metres in local ones (the MAVLink bridge scales them to MISSION_ITEM_INT's integers)."""
+
+    command: int
+    frame: int
+    p1: float = 0.0
+    p2: float = 0.0
+    p3: float = 0.0
+    p4: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    autocontinue: int = 1
+
+
+class ItemError(ValueError):
+    """An item the vehicle refuses: `result` is the MAV_MISSION_RESULT to answer with."""
+
+    def __init__(self, result: int, why: str) -> None:
+        super().__init__(why)
+        self.result = result
+
+
+def _invalid(n: int, why: str) -> ItemError:
+    return ItemError(MISSION_INVALID_PARAM1 + n - 1, why)
+
+
+def to_item(item: MissionItem) -> RawItem:
+    if isinstance(item, HeadingLeg):
+        return RawItem(CMD_CONDITION_YAW, FRAME_MISSION, item.heading_deg, item.rate_dps,
+                       float(item.direction), 0.0, 0.0, 0.0, 0.0 if item.hold_s is None else item.hold_s)
+    if isinstance(item, Waypoint):
+        radius = 0.0 if item.radius_m is None else item.radius_m
+        if item.local:
+            return RawItem(CMD_NAV_WAYPOINT, FRAME_LOCAL_NED, 0.0, radius, 0.0, math.nan, item.north_m, item.east_m,
+                           -item.depth_m)
+        frame = FRAME_GLOBAL if item.altitude_frame == "amsl" else FRAME_GLOBAL_RELATIVE_ALT
+        return RawItem(CMD_NAV_WAYPOINT, frame, 0.0, radius, 0.0, math.nan, item.lat_deg, item.lon_deg, -item.depth_m)
+    if isinstance(item, SpeedChange):
+        return RawItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, 1.0, item.speed_mps, -1.0, 0.0)
+    if isinstance(item, Hold):
+        if item.command == "delay":
+            return RawItem(CMD_NAV_DELAY, FRAME_MISSION, item.hold_s, -1.0, -1.0, -1.0)
+        return RawItem(CMD_NAV_LOITER_TIME, FRAME_MISSION, item.hold_s, 0.0, 0.0, 0.0)
+    raise TypeError(f"not a mission item: {item!r}")
+
+
+def from_item(raw: RawItem) -> MissionItem:
+    """The model's item for a MAVLink one, or ItemError with the result code and why."""
+    c = raw.command
+    name = COMMAND_NAMES.get(c, f"command {c}")
+    if c not in COMMAND_NAMES:
+        raise ItemError(MISSION_UNSUPPORTED, f"{name} is not supported (supported: {', '.join(COMMAND_NAMES.values())})")
+    if raw.frame not in COMMAND_FRAMES:
+        raise ItemError(MISSION_UNSUPPORTED_FRAME, f"{name}: frame {raw.frame} is not supported")
+    if c == CMD_NAV_WAYPOINT:
+        if raw.frame == FRAME_MISSION:
+            raise ItemError(MISSION_UNSUPPORTED_FRAME, f"{name}: frame {raw.frame} has no position")
+        if not (math.isfinite(raw.p1) and raw.p1 == 0.0):
+            raise _invalid(1, f"{name}: hold time {raw.p1!r} s: expected 0 (an AUV cannot stop at a waypoint)")
+        if not (math.isfinite(raw.p2) and 0.0 <= raw.p2 <= 500.0):
+            raise _invalid(2, f"{name}: acceptance radius {raw.p2!r} m: expected 0 (default) to 500")
+        if not math.isfinite(raw.z):
+            raise _invalid(7, f"{name}: altitude {raw.z!r}: expected a number")
+        radius = raw.p2 or None
+        if raw.frame == FRAME_LOCAL_NED:
+            if not (math.isfinite(raw.x) and abs(raw.x) <= 1e6):
+                raise _invalid(5, f"{name}: north {raw.x!r} m: expected within 1000 km of home")
+            if not (math.isfinite(raw.y) and abs(raw.y) <= 1e6):
+                raise _invalid(6, f"{name}: east {raw.y!r} m: expected within 1000 km of home")
+            return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z)
+        if not (math.isfinite(raw.x) and -90.0 <= raw.x <= 90.0) or raw.x == 0.0 and raw.y == 0.0:
+            raise _invalid(5, f"{name}: latitude {raw.x!r}: expected -90..90 (and not 0, 0)")
+        if not (math.isfinite(raw.y) and -180.0 <= raw.y <= 180.0):
+            raise _invalid(6, f"{name}: longitude {raw.y!r}: expected -180..180")
+        amsl = GLOBAL_FRAMES[raw.frame] == FRAME_GLOBAL
+        return Waypoint(lat_deg=raw.x, lon_deg=raw.y, radius_m=radius, depth_m=-raw.z,
+                        altitude_frame="amsl" if amsl else "relative")
+    if c == CMD_CONDITION_YAW:
+        if not (math.isfinite(raw.p1) and 0.0 <= raw.p1 <= 360.0):
+            raise _invalid(1, f"{name}: heading {raw.p1!r} deg: expected 0..360")
+        if not (math.isfinite(raw.p2) and 0.0 <= raw.p2 <= 30.0):
+            raise _invalid(2, f"{name}: rate {raw.p2!r} deg/s: expected 0 (default) to 30")
+        if raw.p3 not in (-1.0, 0.0, 1.0):
+            raise _invalid(3, f"{name}: direction {raw.p3!r}: expected -1, 0 or 1")
+        if raw.p4 != 0.0:
+            raise _invalid(4, f"{name}: relative headings ({raw.p4!r}) are not supported in missions; use 0")
+        if not (math.isfinite(raw.z) and 0.0 <= raw.z <= 1e6):
+            raise _invalid(7, f"{name}: hold time {raw.z!r} s (param 7): expected 0 (until settled) or more")
+        return HeadingLeg(raw.p1 % 360.0, raw.z or None, raw.p2, int(raw.p3))
+    if c == CMD_DO_CHANGE_SPEED:
+        lo, hi = SPEED_RANGE
+        if not (math.isfinite(raw.p2) and lo <= raw.p2 <= hi):
+            raise _invalid(2, f"{name}: speed {raw.p2!r} m/s: expected {lo:g}..{hi:g}")
+        return SpeedChange(raw.p2)
+    if not (math.isfinite(raw.p1) and 0.0 < raw.p1 <= 1e6):
+        raise _invalid(1, f"{name}: time {raw.p1!r} s: expected more than 0")
+    return Hold(raw.p1, "delay" if c == CMD_NAV_DELAY else "loiter_time")
+
+
+def item_from_yaml(kind: str, v: dict) -> MissionItem:
+    """A validated YAML item (bridge/config.py's ITEM_SCHEMAS) as the model's item."""
+    if kind == "heading":
+        direction = {"shortest": 0, "cw": 1, "ccw": -1}[v["direction"]]
+        return HeadingLeg(v["heading_deg"] % 360.0, v["hold_s"], v["rate_dps"], direction)
+    if kind == "waypoint":
+        common = {"radius_m": v["radius_m"], "depth_m": v["depth_m"], "altitude_frame": v["altitude_frame"]}
+        if v["north_m"] is not None:
+            return Waypoint(north_m=v["north_m"], east_m=v["east_m"], **common)
+        return Waypoint(lat_deg=v["lat_deg"], lon_deg=v["lon_deg"], **common)
+    if kind == "speed":
+        return SpeedChange(v["speed_mps"])
+    return Hold(v["hold_s"], v["command"])
+
+
+def mission_items(mission: Mission) -> list[RawItem]:
+    return [to_item(i) for i in mission.items]
+
+
+# ---- YAML ---------------------------------------------------------------------------------------
+
+def item_to_yaml(item: MissionItem) -> dict:
+    if isinstance(item, HeadingLeg):
+        body = {"heading_deg": item.heading_deg}
+        if item.hold_s is not None:
+            body["hold_s"] = item.hold_s
+        if item.rate_dps:
+            body["rate_dps"] = item.rate_dps
+        if item.direction:
+            body["direction"] = {1: "cw", -1: "ccw"}[item.direction]
+        return {"heading": body}
+    if isinstance(item, Waypoint):
+        body = {"north_m": item.north_m, "east_m": item.east_m} if item.local else {
+            "lat_deg": item.lat_deg, "lon_deg": item.lon_deg}
+        if item.radius_m is not None:
+            body["radius_m"] = item.radius_m
+        if item.depth_m:
+            body["depth_m"] = item.depth_m
+        if not item.local and item.altitude_frame == "amsl":
+            body["altitude_frame"] = "amsl"
+        return {"waypoint": body}
+    if isinstance(item, SpeedChange):
+        return {"speed": {"speed_mps": item.speed_mps}}
+    body = {"hold_s": item.hold_s}
+    if item.command != "loiter_time":
+        body["command"] = item.command
+    return {"hold": body}
+
+
+def to_yaml(mission: Mission, home: tuple[float, float] | None = None) -> str:
+    import yaml
+
+    doc: dict = {"name": mission.name} if mission.name else {}
+    if home is not None:
+        doc["home"] = {"lat_deg": home[0], "lon_deg": home[1]}
+    doc["items"] = [item_to_yaml(i) for i in mission.items]
+    return yaml.safe_dump(doc, sort_keys=False, allow_unicode=True)
+
+
+# ---- QGroundControl .plan -------------------------------------------------------------------------
+
+def _raw_to_params(raw: RawItem) -> list:
+    return [raw.p1, raw.p2, raw.p3, raw.p4, raw.x, raw.y, raw.z]
+
+
+def _json_number(x: float):
+    return None if isinstance(x, float) and math.isnan(x) else x
+
+
+def to_plan(mission: Mission, home: tuple[float, float], cruise_speed: float = 1.8) -> str:
+    items = []
+    for i, raw in enumerate(mission_items(mission), 1):
+        params = _raw_to_params(raw)
+        items.append({
+            "autoContinue": bool(raw.autocontinue), "command": raw.command, "doJumpId": i, "frame": raw.frame,
+            "params": [_json_number(p) for p in params], "type": "SimpleItem",
+        })
+    plan = {
+        "fileType": "Plan",
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "groundStation": "auvemu",
+        "mission": {
+            "cruiseSpeed": cruise_speed, "firmwareType": 0, "hoverSpeed": cruise_speed, "items": items,
+            "plannedHomePosition": [home[0], home[1], 0], "vehicleType": 12, "version": 2,
+        },
+        "rallyPoints": {"points": [], "version": 2},
+        "version": 1,
+    }
+    if mission.name:
+        plan["auvemu"] = {"name": mission.name}
+    return json.dumps(plan, indent=4) + "\n"
+
+
+def _raw_from_params(command: int, frame: int, params: list, autocontinue: bool, where: str) -> RawItem:
+    if not isinstance(params, list) or len(params) != 7:
+        raise MissionFileError(f"{where}: params: expected a list of 7 numbers")
+    p = []
+    for k, v in enumerate(params):
+        if v is None:
+            v = math.nan
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise MissionFileError(f"{where}: params[{k}]: {v!r} is not a number")
+        p.append(float(v))
+    return RawItem(command, frame, p[0], p[1], p[2], p[3], p[4], p[5], p[6], int(autocontinue))
+
+
+def _items_from_raw(raws: list[tuple[str, RawItem]]) -> tuple[MissionItem, ...]:
+    out = []
+    for where, raw in raws:
+        try:
+            out.append(from_item(raw))
+        except ItemError as e:
+            raise MissionFileError(f"{where}: {e}") from None
+    return tuple(out)
+
+
+def from_plan(text: str, source: str) -> tuple[Mission, tuple[float, float] | None]:
+    try:
+        plan = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise MissionFileError(f"{source}: not JSON (line {e.lineno}, column {e.colno}): {e.msg}") from None
+    if not isinstance(plan, dict) or plan.get("fileType") != "Plan" or not isinstance(plan.get("mission"), dict):
+        raise MissionFileError(f"{source}: not a QGroundControl plan (fileType 'Plan' with a 'mission')")
+    m = plan["mission"]
+    raws = []
+    for i, it in enumerate(m.get("items", [])):
+        where = f"{source}: mission.items[{i}]"
+        if not isinstance(it, dict) or it.get("type") != "SimpleItem":
+            kind = it.get("type") if isinstance(it, dict) else it
+            raise MissionFileError(f"{where}: type {kind!r} is not supported; expected SimpleItem "
+                                   "(complex items such as surveys: convert them to waypoints in QGC first)")
+        cmd, frame = it.get("command"), it.get("frame")
+        if not isinstance(cmd, int) or not isinstance(frame, int):
+            raise MissionFileError(f"{where}: command and frame must be integers")
+        raws.append((where, _raw_from_params(cmd, frame, it.get("params"), it.get("autoContinue", True), where)))
+    home = m.get("plannedHomePosition")
+    home_pt = (float(home[0]), float(home[1])) if isinstance(home, list) and len(home) >= 2 else None
+    name = (plan.get("auvemu") or {}).get("name", "") if isinstance(plan.get("auvemu"), dict) else ""
+    return Mission(_items_from_raw(raws), name), home_pt
+
+
+# ---- QGC WPL 110 (MAVProxy's wp load / wp save) ----------------------------------------------------
+
+def to_wpl(mission: Mission) -> str:
+    lines = ["QGC WPL 110"]
+    for i, raw in enumerate(mission_items(mission)):
+        params = _raw_to_params(raw)
+        cells = [str(i), "1" if i == 0 else "0", str(raw.frame), str(raw.command)]
+        cells += [repr(float(v)) for v in params] + [str(raw.autocontinue)]
+        lines.append("\t".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def from_wpl(text: str, source: str) -> Mission:
+    lines = text.splitlines()
+    if not lines or not lines[0].strip().startswith("QGC WPL 110"):
+        raise MissionFileError(f"{source}:1: expected the header 'QGC WPL 110'")
+    raws = []
+    for n, line in enumerate(lines[1:], 2):
+        if not line.strip():
+            continue
+        cells = line.split()
+        where = f"{source}:{n}"
+        if len(cells) != 12:
+            raise MissionFileError(f"{where}: expected 12 fields (seq current frame command p1..p4 x y z "
+                                   f"autocontinue), got {len(cells)}")
+        try:
+            frame, command = int(cells[2]), int(cells[3])
+            params = [float(v) for v in cells[4:11]]
+            autocontinue = int(cells[11])
+        except ValueError:
+            raise MissionFileError(f"{where}: {line.strip()!r}: fields must be numbers") from None
+        raws.append((where, _raw_from_params(command, frame, params, bool(autocontinue), where)))
+    return Mission(_items_from_raw(raws))
+
+
+# ---- files ---------------------------------------------------------------------------------------
+
+def kind_of(path: str | Path) -> str:
+    suffix = Path(path).suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        return "yaml"
+    if suffix == ".plan":
+        return "plan"
+    if suffix in (".waypoints", ".txt", ".wpl"):
+        return "wpl"
+    raise MissionFileError(f"{path}: unknown mission format {suffix or '(none)'!r}; use .yaml, .plan (QGroundControl) "
+                           "or .waypoints/.txt (QGC WPL 110)")
+
+
+def read_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | None]:
+    """A mission file of any format, and its home point if the file has one."""
+    kind = kind_of(path)
+    if kind == "yaml":
+        from bridge import config
+
+        cfg = config.load(mission=path)
+        return cfg.mission, (cfg.home_lat_deg, cfg.home_lon_deg)
+    try:
+        text = read_utf8(path, "a mission file")
+    except TextFileError as e:
+        raise MissionFileError(str(e)) from None
+    if kind == "plan":
+        return from_plan(text, str(path))
+    return from_wpl(text, str(path)), None
+
+
+def render(mission: Mission, kind: str, home: tuple[float, float]) -> str:
+    if kind == "yaml":
+        return to_yaml(mission, home)
+    if kind == "plan":
+        return to_plan(mission, home)
+    return to_wpl(mission)

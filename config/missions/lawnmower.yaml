@@ -1,0 +1,19 @@
+# A lawnmower survey: four 250 m lines, north and south, 60 m apart (wider than the NPS AUV II's
+# turning circle at the 4°/s of GUID_TURN_RATE), on the nonlinear truth model, in a 0.2 m/s
+# current flowing east, across the lines. Line-of-sight guidance with crab-angle compensation
+# and wheel-over turns keeps the track on each line. Expected (tests/test_missions.py): every
+# waypoint reached, cross-track error RMS within 1 m once on each line.
+name: lawnmower
+seed: 1
+vehicle: ../vehicles/nps_auv2.yaml
+environment:
+  current: {speed_mps: 0.2, direction_deg: 90}
+initial: {heading_deg: 0, north_m: 0, east_m: 0}
+items:
+  - waypoint: {north_m: 250, east_m: 0}
+  - waypoint: {north_m: 250, east_m: 60}
+  - waypoint: {north_m: 0, east_m: 60}
+  - waypoint: {north_m: 0, east_m: 120}
+  - waypoint: {north_m: 250, east_m: 120}
+  - waypoint: {north_m: 250, east_m: 180}
+  - waypoint: {north_m: 0, east_m: 180}
