@@ -99,6 +99,7 @@ class Firmware:
         self.node_id = int(p["CAN_NODE_ID"])
         self.ids = {"rudder": int(p["CAN_SERVO_ID"]), "esc": int(p["CAN_ESC_ID"]), "nav": int(p["CAN_NAV_ID"])}
         self.health = HealthMonitor.for_ids(self.ids, self.dt, int(p["FS_MISSED"]), p["FS_NODE_TIMEOUT"])
+        self.speed_ratio = 1.0  # measured speed over DM_SPEED, as the design model is scheduled
         self.estimator = Estimator(design_model_from(p), self.dt, p["EST_GAIN"], self.frame)
         self.controller = control.build(p, self.dt)
         self._params_version = p.version
@@ -278,12 +279,12 @@ class Firmware:
     def _apply_params(self) -> None:
         p = self.params
         if p["CTL_TYPE"] != self._ctl_type:
-            self.controller = control.build(p, self.dt)
+            self.controller = control.build(p, self.dt, self.speed_ratio)
             self._ctl_type = p["CTL_TYPE"]
             self._needs_reset = True
         else:
-            self.controller.retune(p)
-        self.estimator.retune(design_model_from(p), p["EST_GAIN"])
+            self.controller.retune(p, self.speed_ratio)
+        self.estimator.retune(design_model_from(p, self.speed_ratio), p["EST_GAIN"])
         self.health.missed_periods = int(p["FS_MISSED"])
         self.health.node_timeout_s = p["FS_NODE_TIMEOUT"]
         self.speed_mps = p["SPD_CRUISE"]
@@ -316,6 +317,19 @@ class Firmware:
             if back is not None and self.mode == ModeId.FAILSAFE:
                 self._enter_mode(back, est, now_s)
 
+    SCHEDULE_STEP = 0.03  # retune when the speed has moved by 3 % of DM_SPEED
+
+    def _schedule(self, est: Estimate) -> None:
+        """Speed scheduling: keep the design model at the measured speed (DM_SCHEDULE)."""
+        p = self.params
+        ratio = 1.0
+        if p["DM_SCHEDULE"]:
+            ratio = max(0.3, min(1.7, math.hypot(est.u, est.v) / p["DM_SPEED"]))
+        if abs(ratio - self.speed_ratio) >= self.SCHEDULE_STEP or (ratio == 1.0 and self.speed_ratio != 1.0):
+            self.speed_ratio = ratio
+            self.controller.retune(p, ratio)
+            self.estimator.retune(design_model_from(p, ratio), p["EST_GAIN"])
+
     def _control(self, now_s: float) -> None:
         for rx in self.port.receive():
             self._dispatch(rx, now_s)
@@ -328,6 +342,8 @@ class Firmware:
             else:
                 self.event(now_s, "critical" if self.armed else "warning", f"{node} lost: {reason}")
         est = self.estimator.step(now_s)
+        if est.valid:
+            self._schedule(est)
 
         if self.autostart and est.valid and self.health.all_ok:
             self.autostart = False

@@ -185,7 +185,7 @@ class MissionExecutor:
                         fw.event(now_s, "warning", f"Item {self.index}: not settled in {p['MIS_SETTLE_MAX']:g} s, "
                                                    "going on")
             elif isinstance(item, Waypoint):
-                turn_rate = math.radians(p["GUID_TURN_RATE"])
+                turn_rate = math.radians(p["GUID_TURN_RATE"]) * min(1.0, fw.speed_ratio)
                 if self.los is None or self.paths.get(self.index) is not self.los:
                     self.los = LosState(self._path_start(est), item.position(self.frame))
                     self.paths[self.index] = self.los

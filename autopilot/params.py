@@ -115,6 +115,10 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("DM_A22", -0.569, "1/s", -10, 10, "design_model.a22", "design model: ∂ṙ/∂r"),
     _p("DM_B1", 0.145, "m/s²/rad", -10, 10, "design_model.b1", "design model: ∂v̇/∂δ"),
     _p("DM_B2", -0.152, "1/s²", -10, 10, "design_model.b2", "design model: ∂ṙ/∂δ"),
+    _p("DM_SPEED", 1.8, "m/s", 0.3, 3, "design_model.speed_mps", "the speed the design model holds at"),
+    _p("DM_SCHEDULE", 1, "", 0, 1, "design_model.speed_scheduled",
+       "rescale the design model with the measured speed (A ∝ u, B ∝ u²), and the turn-rate caps with it",
+       integer=True, choices={0: "off", 1: "on"}),
     # Sliding surface of the paper's laws, s = h_v ṽ + h_r r̃ + h_psi ψ̃ (paper eq. 24)
     _p("SMC_H_V", 0.15, "rad·s/m", -100, 100, "surface.h_v", "paper surface: sway weight (ϖ)"),
     _p("SMC_H_R", 1.65, "s", -100, 100, "surface.h_r", "paper surface: yaw-rate weight (χ)"),

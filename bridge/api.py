@@ -48,8 +48,18 @@ class Emulator:
         start_mission: bool = False,
         keep_log: bool = False,
         can_log: str | Path | None = None,
+        mission_file: str | Path | None = None,
     ) -> None:
+        from dataclasses import replace
+
+        from bridge.missionfile import MissionStore
+
         self.cfg = config.load(config=config_file, mission=mission, overrides=overrides)
+        self.mission_store = MissionStore(mission_file, (self.cfg.home_lat_deg, self.cfg.home_lon_deg))
+        if not self.cfg.mission.items:
+            stored_mission = self.mission_store.load()  # MissionFileError: one line naming the file
+            if stored_mission is not None:
+                self.cfg = replace(self.cfg, mission=stored_mission)
         self.store = ParamStore(params_file)
         stored = self.store.load()  # ParamFileError: a one-line message naming the file and line
         cfg = self.cfg
@@ -70,7 +80,7 @@ class Emulator:
             self.vehicle = MavlinkVehicle(
                 self.sim.firmware, self.sim.frame, list(mavlink), boot_unix_s=self.sim.scheduler.boot_unix_s,
                 tlog=self.log_dir / "mavlink.tlog" if self.log_dir else None,
-                signing_passphrase=signing_passphrase, param_store=self.store,
+                signing_passphrase=signing_passphrase, param_store=self.store, mission_store=self.mission_store,
             )
         except Exception:
             self.sim.close()

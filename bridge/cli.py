@@ -59,10 +59,37 @@ def _bus(args):
     return parse_bus_spec(args.can) if getattr(args, "can", None) else None
 
 
+def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
+    from bridge import config
+    from bridge.missionfile import MissionFileError, kind_of, read_mission, render
+    from bridge.paramfile import atomic_write
+
+    try:
+        kind_of(dst)
+        mission, file_home = read_mission(src)
+    except MissionFileError as e:
+        raise UsageError(str(e)) from None
+    defaults = config.load()
+    home = home or file_home or (defaults.home_lat_deg, defaults.home_lon_deg)
+    try:
+        atomic_write(dst, render(mission, kind_of(dst), home))
+    except OSError as e:
+        raise UsageError(f"{dst}: cannot write: {e.strerror or e}") from None
+    print(f"wrote {len(mission.items)} items to {dst}")
+    return 0
+
+
 def cmd_mission(args) -> int:
     from bridge import config
     from bridge.report import plot_run, summary_lines, write_csv
     from bridge.runner import run_mission
+
+    if args.file == "convert":
+        if len(args.extra) != 2:
+            raise UsageError("mission convert: expected IN and OUT files (.yaml, .plan or .waypoints)")
+        return cmd_convert(args.extra[0], args.extra[1], None)
+    if args.extra:
+        raise UsageError(f"mission: unexpected arguments {' '.join(args.extra)}")
 
     cfg = config.load(config=args.config, mission=_mission_path(args.file), overrides=_overrides(args))
     run = run_mission(cfg, can_log=args.can_log, bus=_bus(args))
@@ -213,6 +240,7 @@ def cmd_run(args) -> int:
     from autopilot.scheduler import Task
     from bridge.api import DEFAULT_ENDPOINTS, Emulator
     from bridge.mavlink.links import LinkError
+    from bridge.missionfile import MissionFileError
     from bridge.paramfile import ParamFileError
 
     endpoints = []
@@ -224,8 +252,9 @@ def cmd_run(args) -> int:
                        mavlink=endpoints, speedup=None if args.lockstep else args.speedup,
                        params_file=None if args.params == "none" else args.params, log_dir=args.log_dir,
                        bus=_bus(args), signing_passphrase=args.signing_passphrase, start_mission=args.start,
-                       keep_log=bool(args.mission), can_log=args.can_log)
-    except (LinkError, ParamFileError) as e:
+                       keep_log=bool(args.mission), can_log=args.can_log,
+                       mission_file=None if args.mission_store == "none" else args.mission_store)
+    except (LinkError, ParamFileError, MissionFileError) as e:
         raise UsageError(str(e)) from None
     stop = lambda *_: emu.stop()  # noqa: E731
     signal.signal(signal.SIGINT, stop)
@@ -303,8 +332,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
-    m = sub.add_parser("mission", help="run a YAML mission in lockstep and report control quality")
-    m.add_argument("file", metavar="FILE", help="mission file (or a name in config/missions/)")
+    m = sub.add_parser("mission", help="run a YAML mission in lockstep and report; or convert a mission file",
+                       description="auvemu mission FILE: run the mission in lockstep and report control quality. "
+                                   "auvemu mission convert IN OUT: convert between YAML (.yaml), QGroundControl "
+                                   "(.plan) and QGC WPL 110 (.waypoints, .txt; MAVProxy's wp load/save).")
+    m.add_argument("file", metavar="FILE", help="mission file (or a name in config/missions/), or 'convert'")
+    m.add_argument("extra", nargs="*", metavar="IN OUT", help=argparse.SUPPRESS)
     m.add_argument("--config", metavar="FILE", help="configuration file under the mission (default: embedded)")
     m.add_argument("--controller", choices=sorted(REGISTRY), help="override the mission's controller")
     m.add_argument("--switching", choices=("sign", "sat"), help="switching function of a paper controller")
@@ -387,6 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "udpout:127.0.0.1:14550, which are used when none is given")
     r.add_argument("--params", default="auvemu.parm", metavar="FILE",
                    help="parameters set from a ground station persist here ('none': do not keep them)")
+    r.add_argument("--mission-store", default="auvemu-mission.plan", metavar="FILE",
+                   help="missions uploaded over MAVLink persist here, and load at start when no --mission is "
+                        "given ('none': do not keep them)")
     r.add_argument("--log-dir", metavar="DIR", help="write run.csv, can.log and mavlink.tlog here")
     r.add_argument("--signing-passphrase", metavar="TEXT",
                    help="MAVLink 2 signing: the key is SHA-256 of this (MAVProxy: signing key TEXT)")

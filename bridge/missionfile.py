@@ -77,6 +77,11 @@ def _invalid(n: int, why: str) -> ItemError:
     return ItemError(MISSION_INVALID_PARAM1 + n - 1, why)
 
 
+def _altitude(wp: Waypoint) -> float:
+    """MAVLink's altitude for a depth (0.0, not −0.0, at the surface)."""
+    return -wp.depth_m if wp.depth_m else 0.0
+
+
 def to_item(item: MissionItem) -> RawItem:
     if isinstance(item, HeadingLeg):
         return RawItem(CMD_CONDITION_YAW, FRAME_MISSION, item.heading_deg, item.rate_dps,
@@ -85,9 +90,9 @@ def to_item(item: MissionItem) -> RawItem:
         radius = 0.0 if item.radius_m is None else item.radius_m
         if item.local:
             return RawItem(CMD_NAV_WAYPOINT, FRAME_LOCAL_NED, 0.0, radius, 0.0, math.nan, item.north_m, item.east_m,
-                           -item.depth_m)
+                           _altitude(item))
         frame = FRAME_GLOBAL if item.altitude_frame == "amsl" else FRAME_GLOBAL_RELATIVE_ALT
-        return RawItem(CMD_NAV_WAYPOINT, frame, 0.0, radius, 0.0, math.nan, item.lat_deg, item.lon_deg, -item.depth_m)
+        return RawItem(CMD_NAV_WAYPOINT, frame, 0.0, radius, 0.0, math.nan, item.lat_deg, item.lon_deg, _altitude(item))
     if isinstance(item, SpeedChange):
         return RawItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, 1.0, item.speed_mps, -1.0, 0.0)
     if isinstance(item, Hold):
@@ -120,13 +125,13 @@ def from_item(raw: RawItem) -> MissionItem:
                 raise _invalid(5, f"{name}: north {raw.x!r} m: expected within 1000 km of home")
             if not (math.isfinite(raw.y) and abs(raw.y) <= 1e6):
                 raise _invalid(6, f"{name}: east {raw.y!r} m: expected within 1000 km of home")
-            return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z)
+            return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0)
         if not (math.isfinite(raw.x) and -90.0 <= raw.x <= 90.0) or raw.x == 0.0 and raw.y == 0.0:
             raise _invalid(5, f"{name}: latitude {raw.x!r}: expected -90..90 (and not 0, 0)")
         if not (math.isfinite(raw.y) and -180.0 <= raw.y <= 180.0):
             raise _invalid(6, f"{name}: longitude {raw.y!r}: expected -180..180")
         amsl = GLOBAL_FRAMES[raw.frame] == FRAME_GLOBAL
-        return Waypoint(lat_deg=raw.x, lon_deg=raw.y, radius_m=radius, depth_m=-raw.z,
+        return Waypoint(lat_deg=raw.x, lon_deg=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0,
                         altitude_frame="amsl" if amsl else "relative")
     if c == CMD_CONDITION_YAW:
         if not (math.isfinite(raw.p1) and 0.0 <= raw.p1 <= 360.0):
@@ -355,6 +360,35 @@ def read_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | None]
     if kind == "plan":
         return from_plan(text, str(path))
     return from_wpl(text, str(path)), None
+
+
+class MissionStore:
+    """The vehicle's stored mission (a .plan file), written atomically on every accepted upload,
+    so that a restart finds the previous or the new mission whole, never a mix."""
+
+    def __init__(self, path: str | Path | None, home: tuple[float, float]) -> None:
+        self.path = Path(path) if path else None
+        self.home = home
+        self.error: str | None = None
+
+    def load(self) -> Mission | None:
+        if self.path is None or not self.path.exists():
+            return None
+        mission, _ = read_mission(self.path)
+        return mission
+
+    def save(self, mission: Mission) -> bool:
+        if self.path is None:
+            return True
+        from bridge.paramfile import atomic_write
+
+        try:
+            atomic_write(self.path, to_plan(mission, self.home))
+            self.error = None
+            return True
+        except OSError as e:
+            self.error = f"{self.path}: {e.strerror or e}"
+            return False
 
 
 def render(mission: Mission, kind: str, home: tuple[float, float]) -> str:

@@ -280,8 +280,7 @@ class Simulation:
         duration = self.cfg.duration_s if self.cfg.duration_s is not None else self.cfg.mission_duration_s
         if duration is not None:
             self.scheduler.run(until_s=duration)
-            ex = self.firmware.mission_executor
-            return ex is None or ex.finished or duration == self.cfg.duration_s
+            return True  # a timed mission (or a fixed duration) has run its length
         fw = self.firmware
         end = self.cfg.max_duration_s
         stop_check = Task("mission_end", self.rate_hz, lambda t: self.scheduler.request_stop()

@@ -12,9 +12,9 @@ REGISTRY: dict[str, type[HeadingController]] = {c.name: c for c in (SmcPaper, Ho
 assert set(REGISTRY) == set(CONTROLLERS.values())
 
 
-def build(params: Params, dt: float) -> HeadingController:
+def build(params: Params, dt: float, speed_ratio: float = 1.0) -> HeadingController:
     """The controller that CTL_TYPE selects, for a loop period dt."""
-    return REGISTRY[CONTROLLERS[params["CTL_TYPE"]]](params, dt)
+    return REGISTRY[CONTROLLERS[params["CTL_TYPE"]]](params, dt, speed_ratio)
 
 
 __all__ = ["ControlOutput", "HeadingController", "REGISTRY", "build"]

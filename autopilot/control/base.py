@@ -32,23 +32,29 @@ def switch(x: float, phi: float, mode: int) -> float:
     return 1.0 if y > 1.0 else -1.0 if y < -1.0 else y
 
 
-def design_model_from(params: Params) -> DesignModel:
-    return DesignModel(
+def design_model_from(params: Params, speed_ratio: float = 1.0) -> DesignModel:
+    """The firmware's design model from its parameters, at `speed_ratio` times DM_SPEED."""
+    model = DesignModel(
         params["DM_A11"], params["DM_A12"], params["DM_A21"],
         params["DM_A22"], params["DM_B1"], params["DM_B2"],
     )
+    return model if speed_ratio == 1.0 else model.at_speed(speed_ratio)
 
 
 class HeadingController:
     name = "?"
 
-    def __init__(self, params: Params, dt: float) -> None:
+    def __init__(self, params: Params, dt: float, speed_ratio: float = 1.0) -> None:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"controller {self.name}: dt {dt!r} is not a positive period")
         self.dt = dt
+        self.speed_ratio = speed_ratio
         self.retune(params)
 
-    def retune(self, params: Params) -> None:
+    def retune(self, params: Params, speed_ratio: float | None = None) -> None:
+        """Re-read gains (and the speed the design model is scheduled at); the state is kept."""
+        if speed_ratio is not None:
+            self.speed_ratio = speed_ratio
         self.rudder_limit_rad = math.radians(params["RUD_LIMIT_DEG"])
 
     def reset(self, est: Estimate, setpoint_rad: float) -> None:

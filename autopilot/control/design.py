@@ -61,6 +61,13 @@ class DesignModel:
             self.a21 * v + self.a22 * r + self.b2 * rudder_rad,
         )
 
+    def at_speed(self, ratio: float) -> "DesignModel":
+        """The model at `ratio` times its design speed. The sway–yaw forces of a hull scale with
+        u·v, u·r and u²·δ (e.g. the NPS AUV II's Y = r2 Y_v u v + … + r2 Y_δ u² δ), so the
+        linearised A scales with u and B with u²."""
+        k = ratio
+        return DesignModel(self.a11 * k, self.a12 * k, self.a21 * k, self.a22 * k, self.b1 * k * k, self.b2 * k * k)
+
     def zero_dynamics_pole(self) -> float:
         """Pole of the sway dynamics when the yaw rate is prescribed: a11 − b1·a21/b2.
 

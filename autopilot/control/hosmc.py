@@ -58,15 +58,15 @@ def yaw_surface(pole_radps: float) -> np.ndarray:
 class Hosmc(HeadingController):
     name = "hosmc"
 
-    def __init__(self, params: Params, dt: float) -> None:
+    def __init__(self, params: Params, dt: float, speed_ratio: float = 1.0) -> None:
         self.delta = 0.0
         self.integral = 0.0
         self.reference: HeadingReference | None = None
-        super().__init__(params, dt)
+        super().__init__(params, dt, speed_ratio)
 
-    def retune(self, params: Params) -> None:
-        super().retune(params)
-        model = design_model_from(params)
+    def retune(self, params: Params, speed_ratio: float | None = None) -> None:
+        super().retune(params, speed_ratio)
+        model = design_model_from(params, self.speed_ratio)
         A, B = augmented_model(model)
         pole = params["HSM_POLE"]
         h = yaw_surface(pole)
@@ -75,7 +75,9 @@ class Hosmc(HeadingController):
         self.g = design.hosmc(A, B, h, self.beta, k_reach=0.0).g
         self.k_switch = params["HSM_K_SW"]
         self.phi = params["HSM_PHI"]
-        ref = (params["HSM_REF_POLE"], params["HSM_REF_WN"], params["HSM_REF_ZETA"], math.radians(params["HSM_REF_RATE"]))
+        # the turn-rate cap scales with speed: a constant turning radius, within the rudder's reach
+        ref = (params["HSM_REF_POLE"], params["HSM_REF_WN"], params["HSM_REF_ZETA"],
+               math.radians(params["HSM_REF_RATE"]) * min(1.0, self.speed_ratio))
         if self.reference is None:
             self.reference = HeadingReference(model, *ref, self.dt)
         else:

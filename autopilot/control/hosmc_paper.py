@@ -27,13 +27,13 @@ from autopilot.params import Params
 class HosmcPaper(HeadingController):
     name = "hosmc_paper"
 
-    def __init__(self, params: Params, dt: float) -> None:
+    def __init__(self, params: Params, dt: float, speed_ratio: float = 1.0) -> None:
         self.delta = 0.0
-        super().__init__(params, dt)
+        super().__init__(params, dt, speed_ratio)
 
-    def retune(self, params: Params) -> None:
-        super().retune(params)
-        model = design_model_from(params)
+    def retune(self, params: Params, speed_ratio: float | None = None) -> None:
+        super().retune(params, speed_ratio)
+        model = design_model_from(params, self.speed_ratio)
         self.h = (params["SMC_H_V"], params["SMC_H_R"], params["SMC_H_PSI"])
         self.beta = params["HSP_BETA"]
         self.k_switch = params["HSP_K_SW"]

@@ -44,6 +44,7 @@ class HeadingReference:
         self, model: DesignModel, pole_radps: float, wn_radps: float, zeta: float, max_rate_radps: float, dt: float
     ) -> None:
         self.dt = dt
+        self.turn_cap: float | None = None  # the turn-rate cap of the turn in progress
         self.retune(model, pole_radps, wn_radps, zeta, max_rate_radps)
         self._x = (0.0, 0.0, 0.0, 0.0)  # psi_r, r_r, a_r, v_r
         self._target = 0.0
@@ -63,7 +64,7 @@ class HeadingReference:
         self.two_zeta_wi = p + 2.0 * zeta * wn
         self.w_o = p * wn * wn / wi2
         self.r_max_param = max_rate_radps
-        self.r_max = max_rate_radps
+        self.r_max = min(max_rate_radps, self.turn_cap or math.inf)
 
     def reset(self, psi: float, r: float, a: float, v: float) -> None:
         self._x = (psi, r, a, v)
@@ -85,6 +86,7 @@ class HeadingReference:
         if self._turn is not None:
             direction, rate = self._turn
             self._turn = None
+            self.turn_cap = rate  # kept across retunes (speed scheduling) until the next turn
             self.r_max = self.r_max_param if rate is None else min(self.r_max_param, rate)
             delta = wrap_pi(setpoint_rad - psi_r)
             if direction > 0 and delta < 0.0:

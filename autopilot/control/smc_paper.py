@@ -20,8 +20,8 @@ from autopilot.params import Params
 class SmcPaper(HeadingController):
     name = "smc_paper"
 
-    def retune(self, params: Params) -> None:
-        super().retune(params)
+    def retune(self, params: Params, speed_ratio: float | None = None) -> None:
+        super().retune(params, speed_ratio)
         self.h = (params["SMC_H_V"], params["SMC_H_R"], params["SMC_H_PSI"])
         self.k = (params["SMP_K_V"], params["SMP_K_R"], params["SMP_K_PSI"])
         self.k_switch = params["SMP_K_SW"]

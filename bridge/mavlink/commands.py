@@ -73,6 +73,8 @@ class CommandService:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_capabilities,
             M.MAV_CMD_GET_HOME_POSITION: self._get_home,
             M.MAV_CMD_PREFLIGHT_STORAGE: self._preflight_storage,
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
+            M.MAV_CMD_MISSION_START: self._mission_start,
         }
 
     def handlers(self) -> dict:
@@ -203,6 +205,20 @@ class CommandService:
 
     def _get_home(self, ch, p: Params7, msg) -> Outcome:
         return Outcome(ACCEPTED, replies=(self.v.telemetry.home_position(),))
+
+    def _set_mission_current(self, ch, p: Params7, msg) -> Outcome:
+        if not (math.isfinite(p.p1) and p.p1 == int(p.p1)):
+            return Outcome(DENIED, f"param1 item {p.p1!r}: expected an item number")
+        why = self.v.missions.set_current(int(p.p1))
+        return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
+
+    def _mission_start(self, ch, p: Params7, msg) -> Outcome:
+        """param1: the first item (0 from the start); the mission then runs in AUTO."""
+        first = int(p.p1) if math.isfinite(p.p1) else 0
+        why = self.v.missions.set_current(first)
+        if why is None:
+            why = self.fw.set_mode(ModeId.AUTO, self.v.now_s)
+        return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
 
     def _preflight_storage(self, ch, p: Params7, msg) -> Outcome:
         """param1: 0 read parameters from storage, 1 write them, 2 reset to defaults."""

@@ -58,7 +58,7 @@ class Telemetry:
             M.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
             M.MAVLINK_MSG_ID_CURRENT_MODE: lambda: self.v.current_mode_message(),
-            M.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: self.v.missions.current_message(),
         }
 
     def handlers(self) -> dict:
@@ -108,8 +108,11 @@ class Telemetry:
             period = 1.0 / hz
             self._next[msg_id] = due + period if now_s - due < period else now_s + period
             built = build()
-            for msg in (built if isinstance(built, list) else (built,)):
-                self.v.broadcast(msg)
+            if isinstance(built, tuple):  # (message, extension bytes)
+                self.v.broadcast(*built)
+            else:
+                for msg in (built if isinstance(built, list) else (built,)):
+                    self.v.broadcast(msg)
 
     def on_request(self, msg_id: int, param2: float) -> list | None:
         """Messages for REQUEST_MESSAGE, or None if that message cannot be requested."""
@@ -131,6 +134,8 @@ class Telemetry:
         if build is None:
             return None
         built = build()
+        if isinstance(built, tuple):
+            return [built[0]]  # a REQUEST_MESSAGE reply goes without the extension
         return built if isinstance(built, list) else [built]
 
     # ---- the messages ------------------------------------------------------------------------
@@ -238,15 +243,6 @@ class Telemetry:
 
     def extended_sys_state(self):
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, M.MAV_LANDED_STATE_UNDEFINED)
-
-    def mission_current(self):
-        ex = self.fw.mission_executor
-        if ex is None:
-            return M.MAVLink_mission_current_message(0, 0, M.MISSION_STATE_NO_MISSION, 0)
-        total = len(ex.mission.items)
-        state = M.MISSION_STATE_COMPLETE if ex.finished else (
-            M.MISSION_STATE_ACTIVE if self.fw.mode.name == "AUTO" else M.MISSION_STATE_PAUSED)
-        return M.MAVLink_mission_current_message(min(ex.index, max(0, total - 1)), total, state, 0)
 
     def home_position(self):
         f = self.v.frame

@@ -95,8 +95,10 @@ class MavlinkVehicle:
         tlog: str | Path | None = None,
         signing_passphrase: str | None = None,
         param_store=None,
+        mission_store=None,
     ) -> None:
         from bridge.mavlink.commands import CommandService
+        from bridge.mavlink.missions import MissionService
         from bridge.mavlink.params import ParamService
         from bridge.mavlink.setpoints import SetpointService
         from bridge.mavlink.telemetry import Telemetry
@@ -122,6 +124,7 @@ class MavlinkVehicle:
         self.commands = CommandService(self)
         self.telemetry = Telemetry(self)
         self.setpoints = SetpointService(self)
+        self.missions = MissionService(self, mission_store)
         self._event_cursor = 0
         self._statustext_id = 0
         self._last_mode: tuple[ModeId, bool] | None = None
@@ -138,6 +141,7 @@ class MavlinkVehicle:
             **self.params.handlers(),
             **self.commands.handlers(),
             **self.setpoints.handlers(),
+            **self.missions.handlers(),
         }
 
     # ---- plumbing ---------------------------------------------------------------------------
@@ -171,21 +175,31 @@ class MavlinkVehicle:
         s.timestamp = max(s.timestamp, int((self.boot_unix_s + self.now_s - SIGNING_EPOCH_UNIX_S) * 1e5))
         s.allow_unsigned_callback = None  # strict: unsigned and badly signed packets are rejected
 
-    def send(self, ch: Channel, msg) -> None:
+    def send(self, ch: Channel, msg, extension: bytes = b"") -> None:
+        """Pack and send; `extension` appends MAVLink 2 extension fields newer than pymavlink's
+        definition of the message (receivers that do not know them ignore them)."""
         self._setup(ch)
+        mav = ch.mav
         try:
-            ch.mav.send(msg)
+            if extension:
+                payload = msg.unpacker.pack(*(getattr(msg, n) for n in msg.ordered_fieldnames)) + extension
+                buf = msg._pack(mav, msg.crc_extra, payload)
+                ch.write(buf)
+                mav.seq = (mav.seq + 1) % 256
+            else:
+                mav.send(msg)
+                buf = msg.get_msgbuf()
         except Exception as e:  # a field out of range for its type: a bug on our side, never fatal
             self.counters.handler_errors += 1
             self.last_handler_error = f"sending {msg.get_type()}: {e}"
             return
         self.counters.messages_out += 1
         if self.tlog:
-            self.tlog.write(self.unix_us(self.now_s), msg.get_msgbuf())
+            self.tlog.write(self.unix_us(self.now_s), bytes(buf))
 
-    def broadcast(self, msg) -> None:
+    def broadcast(self, msg, extension: bytes = b"") -> None:
         for ch in self.channels:
-            self.send(ch, msg)
+            self.send(ch, msg, extension)
 
     def close(self) -> None:
         for link in self.links:
@@ -334,6 +348,7 @@ class MavlinkVehicle:
                 self.broadcast(self.current_mode_message())
             self._last_mode = state
         self.params.transmit(now_s)
+        self.missions.transmit(now_s)
         self.telemetry.transmit(now_s)
 
     def status(self) -> dict:
