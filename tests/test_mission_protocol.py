@@ -1,0 +1,294 @@
+"""The MAVLink mission protocol through pymavlink: upload, download, clear, current item, AUTO,
+and every bad transfer leaving the old mission intact (MAVLink developer guide, Mission Protocol)."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+
+from autopilot.modes import ModeId
+from bridge.api import Emulator
+from bridge.mavlink.dialect import mavlink as M
+from bridge.testing import MavClient
+
+HOME = (36.8030, -121.8800)
+
+
+def wp(seq: int, north: float, east: float, radius: float = 0.0):
+    """A local-frame NAV_WAYPOINT as MISSION_ITEM_INT fields (x, y in metres × 1e4)."""
+    return dict(seq=seq, frame=M.MAV_FRAME_LOCAL_NED, command=M.MAV_CMD_NAV_WAYPOINT, current=int(seq == 0),
+                autocontinue=1, param1=0, param2=radius, param3=0, param4=0, x=int(north * 1e4), y=int(east * 1e4),
+                z=0.0)
+
+
+def yaw(seq: int, heading: float, hold: float):
+    return dict(seq=seq, frame=M.MAV_FRAME_MISSION, command=M.MAV_CMD_CONDITION_YAW, current=int(seq == 0),
+                autocontinue=1, param1=heading, param2=0, param3=0, param4=0, x=0, y=0, z=hold)
+
+
+def send_item(c: MavClient, it: dict, mission_type: int = 0) -> None:
+    c.mav.mission_item_int_send(1, 1, it["seq"], it["frame"], it["command"], it["current"], it["autocontinue"],
+                                it["param1"], it["param2"], it["param3"], it["param4"], it["x"], it["y"], it["z"],
+                                mission_type)
+
+
+def upload(c: MavClient, items: list[dict]):
+    """The GCS side of an upload, answering each MISSION_REQUEST_INT; returns the final MISSION_ACK."""
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, len(items), 0)
+    answered = set()
+    for _ in range(len(items) + 5):
+        c.emu.step_until(lambda: any(m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK") and id(m) not in answered
+                                     for m in c.received[since:]), 5.0, c.poll)
+        new = [m for m in c.received[since:] if id(m) not in answered]
+        ack = next((m for m in new if m.get_type() == "MISSION_ACK"), None)
+        if ack is not None:
+            return ack
+        for m in new:
+            answered.add(id(m))
+            if m.get_type() == "MISSION_REQUEST_INT":
+                assert (m.target_system, m.target_component) == (255, 190)  # addressed to the uploader
+                send_item(c, items[m.seq])
+    return None
+
+
+def download(c: MavClient) -> list:
+    c.mark()
+    c.mav.mission_request_list_send(1, 1, 0)
+    count = c.wait("MISSION_COUNT")
+    got = []
+    for seq in range(count.count):
+        c.mark()
+        c.mav.mission_request_int_send(1, 1, seq, 0)
+        got.append(c.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s))
+    c.mav.mission_ack_send(1, 1, 0, 0)
+    return got
+
+
+LAWN = [wp(0, 150, 0), wp(1, 150, 60), wp(2, 0, 60)]
+
+
+@pytest.fixture
+def vehicle(tmp_path):
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "p.parm",
+                  mission_file=tmp_path / "mission.plan") as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.wait("HEARTBEAT")
+        yield emu, c
+        c.close()
+
+
+def items_of(emu):
+    ex = emu.firmware.mission_executor
+    return None if ex is None else ex.mission.items
+
+
+def test_upload_then_download_unchanged(vehicle):
+    emu, c = vehicle
+    ack = upload(c, LAWN)
+    assert ack.type == M.MAV_MISSION_ACCEPTED and ack.mission_type == 0
+    assert len(items_of(emu)) == 3
+    got = download(c)
+    for sent, back in zip(LAWN, got):
+        assert (back.command, back.frame, back.x, back.y, back.param2) == (
+            sent["command"], sent["frame"], sent["x"], sent["y"], sent["param2"])
+
+
+def test_opaque_id_is_sent_in_the_extension(vehicle):
+    emu, c = vehicle
+    ack = upload(c, LAWN)
+    buf = ack.get_msgbuf()
+    length = buf[1]
+    payload = buf[10:10 + length]
+    (opaque,) = struct.unpack("<I", payload[4:8].ljust(4, b"\0"))
+    assert opaque == emu.firmware.mission_executor.mission.mission_id != 0
+    c.mark()
+    c.mav.mission_request_list_send(1, 1, 0)
+    cnt = c.wait("MISSION_COUNT")
+    p = cnt.get_msgbuf()[10:10 + cnt.get_msgbuf()[1]]
+    assert struct.unpack("<I", p[5:9].ljust(4, b"\0"))[0] == opaque
+
+
+def test_legacy_mission_request_is_answered_with_an_int_item(vehicle):
+    emu, c = vehicle
+    upload(c, LAWN)
+    c.mark()
+    c.mav.mission_request_send(1, 1, 1, 0)
+    item = c.wait("MISSION_ITEM_INT")
+    assert item.seq == 1 and item.y == int(60 * 1e4)
+
+
+def test_legacy_mission_item_upload(vehicle):
+    emu, c = vehicle
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, 1, 0)
+    assert c.wait("MISSION_REQUEST_INT", since=since) is not None
+    since = len(c.received)
+    c.mav.mission_item_send(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT, 1, 1,
+                            0, 0, 0, 0, 36.8040, -121.8790, 0, 0)
+    ack = c.wait("MISSION_ACK", since=since)
+    assert ack.type == M.MAV_MISSION_ACCEPTED
+    (item,) = items_of(emu)
+    assert item.lat_deg == pytest.approx(36.8040, abs=1e-6)
+
+
+def test_clear_all(vehicle):
+    emu, c = vehicle
+    upload(c, LAWN)
+    c.mark()
+    c.mav.mission_clear_all_send(1, 1, 0)
+    assert c.wait("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    assert items_of(emu) is None
+
+
+def test_auto_runs_the_mission_with_current_and_reached(vehicle):
+    emu, c = vehicle
+    upload(c, [yaw(0, 15, 30), yaw(1, 350, 30)])
+    c.command(M.MAV_CMD_DO_SET_MODE, 1, int(ModeId.AUTO))
+    c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    c.mark()
+    c.step(65.0)
+    reached = [m.seq for m in c.messages("MISSION_ITEM_REACHED")]
+    assert reached == [0, 1]
+    currents = c.messages("MISSION_CURRENT")
+    assert len(currents) >= 60  # 1 Hz, plus one on each change
+    assert [m.seq for m in currents][0] == 0 and currents[-1].seq == 1
+    assert currents[-1].mission_state == M.MISSION_STATE_COMPLETE
+    assert any("Mission complete: holding heading 350.0" in t for t in c.texts())
+    assert math.degrees(emu.plant_state.psi) == pytest.approx(-10.0, abs=0.2)
+
+
+def test_set_current(vehicle):
+    emu, c = vehicle
+    upload(c, LAWN)
+    c.mark()
+    c.mav.mission_set_current_send(1, 1, 2)
+    assert c.wait("MISSION_CURRENT", lambda m: m.seq == 2, timeout_s=0.5) is not None
+    assert c.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 1).result == M.MAV_RESULT_ACCEPTED
+    assert emu.firmware.mission_executor.index == 1
+    assert c.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 9).result == M.MAV_RESULT_DENIED
+
+
+def test_mission_start_command(vehicle):
+    emu, c = vehicle
+    upload(c, LAWN)
+    c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert c.command(M.MAV_CMD_MISSION_START, 1).result == M.MAV_RESULT_ACCEPTED
+    c.step(0.1)
+    assert emu.firmware.mode == ModeId.AUTO and emu.firmware.mission_executor.index == 1
+
+
+# ---- bad input: the old mission survives --------------------------------------------------------
+
+def start_with_lawn(c):
+    assert upload(c, LAWN).type == M.MAV_MISSION_ACCEPTED
+
+
+def test_unknown_command_is_unsupported_and_named(vehicle):
+    emu, c = vehicle
+    start_with_lawn(c)
+    old = items_of(emu)
+    bad = dict(wp(0, 10, 10), command=M.MAV_CMD_NAV_LAND)
+    c.mark()
+    ack = upload(c, [bad])
+    assert ack.type == M.MAV_MISSION_UNSUPPORTED
+    assert any("command 21 is not supported" in t for t in c.texts())
+    assert items_of(emu) == old
+
+
+def test_unsupported_frame(vehicle):
+    emu, c = vehicle
+    start_with_lawn(c)
+    old = items_of(emu)
+    assert upload(c, [dict(wp(0, 10, 10), frame=M.MAV_FRAME_BODY_FRD)]).type == M.MAV_MISSION_UNSUPPORTED_FRAME
+    assert items_of(emu) == old
+
+
+def test_nan_coordinates_are_invalid(vehicle):
+    emu, c = vehicle
+    start_with_lawn(c)
+    old = items_of(emu)
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, 1, 0)
+    c.wait("MISSION_REQUEST_INT", since=since)
+    since = len(c.received)
+    c.mav.mission_item_send(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT, 1, 1, 0, 0, 0, 0,
+                            float("nan"), -121.88, 0, 0)
+    ack = c.wait("MISSION_ACK", since=since)
+    assert ack.type == M.MAV_MISSION_INVALID_PARAM5_X
+    assert items_of(emu) == old
+
+
+def test_a_wrong_item_count_times_out_and_keeps_the_old_mission(vehicle):
+    """The GCS announces 5 items and sends 3: the vehicle asks again for the fourth, gives up,
+    cancels, and keeps what it had."""
+    emu, c = vehicle
+    start_with_lawn(c)
+    old = items_of(emu)
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, 5, 0)
+    for seq in range(3):
+        c.wait("MISSION_REQUEST_INT", lambda m, s=seq: m.seq == s, since=since)
+        send_item(c, wp(seq, 10 * seq + 10, 0))
+    ack = c.wait("MISSION_ACK", timeout_s=15.0, since=since)
+    asked = [m.seq for m in c.received[since:] if m.get_type() == "MISSION_REQUEST_INT"]
+    assert asked.count(3) == 1 + 5  # the first request and MAX_RETRIES re-requests, 1.5 s apart
+    assert ack.type == M.MAV_MISSION_OPERATION_CANCELLED
+    assert items_of(emu) == old
+    assert any("timed out at item 3 of 5" in t for t in c.texts())
+
+
+def test_out_of_order_items_are_asked_for_again_then_refused(vehicle):
+    emu, c = vehicle
+    start_with_lawn(c)
+    old = items_of(emu)
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, 2, 0)
+    c.wait("MISSION_REQUEST_INT", since=since)
+    for _ in range(7):
+        send_item(c, wp(1, 5, 5))  # seq 1 while 0 is wanted
+        c.step(0.05)
+    ack = c.wait("MISSION_ACK", since=since)
+    assert ack.type == M.MAV_MISSION_INVALID_SEQUENCE
+    assert items_of(emu) == old
+
+
+def test_an_interrupted_upload_keeps_the_old_mission(vehicle):
+    emu, c = vehicle
+    start_with_lawn(c)
+    old = items_of(emu)
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, 3, 0)
+    c.wait("MISSION_REQUEST_INT", since=since)
+    send_item(c, wp(0, 99, 99))
+    c.close()  # the ground station goes away mid-transfer
+    emu.step(12.0)
+    assert items_of(emu) == old
+    assert emu.vehicle.missions.upload is None
+
+
+def test_fence_and_rally_are_not_offered(vehicle):
+    emu, c = vehicle
+    c.mark()
+    c.mav.mission_count_send(1, 1, 2, M.MAV_MISSION_TYPE_FENCE)
+    ack = c.wait("MISSION_ACK")
+    assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == M.MAV_MISSION_TYPE_FENCE
+    c.mark()
+    c.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_RALLY)
+    cnt = c.wait("MISSION_COUNT")
+    assert cnt.count == 0 and cnt.mission_type == M.MAV_MISSION_TYPE_RALLY
+
+
+def test_an_uploaded_mission_survives_a_restart(tmp_path):
+    kw = dict(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "p.parm", mission_file=tmp_path / "m.plan")
+    with Emulator(**kw) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        assert upload(c, LAWN).type == M.MAV_MISSION_ACCEPTED
+        c.close()
+        first = items_of(emu)
+    with Emulator(**kw) as emu:
+        assert items_of(emu) == first
