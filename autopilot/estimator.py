@@ -10,11 +10,13 @@ as it is, smaller values filter sensor noise at the cost of lag).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-from autopilot.control.design import DesignModel
 from autopilot.geo import LocalFrame, quaternion_xyzw_to_yaw, wrap_pi
 from autopilot.messages import GlobalNavigationSolution
+
+if TYPE_CHECKING:  # autopilot.control imports this module
+    from autopilot.control.design import DesignModel
 
 
 class Estimate(NamedTuple):
@@ -50,6 +52,18 @@ class Estimator:
     def on_nav(self, nav: GlobalNavigationSolution) -> None:
         self._nav = nav
         self._nav_fresh = True
+
+    def realign(self, nav: GlobalNavigationSolution) -> None:
+        """Take this solution as it is, whatever the gain: the sensor has realigned."""
+        self._x = None
+        self.on_nav(nav)
+
+    def predicted_heading(self) -> float | None:
+        """The heading one step ahead of the last estimate, or None before the first."""
+        return None if self._x is None else self._x[2] + self.dt * self._x[1]
+
+    def moving(self, threshold_mps: float) -> bool:
+        return self._x is not None and math.hypot(self._u, self._x[0]) > threshold_mps
 
     def on_rudder(self, position_rad: float) -> None:
         if math.isfinite(position_rad):

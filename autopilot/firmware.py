@@ -14,12 +14,14 @@ Tasks (`tasks()`), in the order they run within a tick:
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Iterable, Protocol
 
 from autopilot import control
 from autopilot.control.base import ControlOutput, design_model_from
 from autopilot.estimator import Estimate, Estimator
+from autopilot.faults import MOVING_MPS, NavGate, RudderWatch
 from autopilot.geo import LocalFrame, wrap_pi
 from autopilot.health import HealthMonitor
 from autopilot.messages import (
@@ -64,6 +66,32 @@ class Event:
     text: str
 
 
+class EventLog:
+    """The firmware's messages, oldest first: the latest `keep` of them, so that a vehicle running
+    for days does not grow. Each has a sequence number; a reader keeps the number it has reached
+    and asks for what came `since` (it loses the oldest only if it falls `keep` messages behind)."""
+
+    def __init__(self, keep: int = 1000) -> None:
+        self._items: deque[Event] = deque(maxlen=keep)
+        self.total = 0  # messages ever logged: the sequence number of the next one
+
+    def append(self, event: Event) -> None:
+        self._items.append(event)
+        self.total += 1
+
+    def since(self, seq: int) -> list[Event]:
+        missed = self.total - seq
+        if missed <= 0:
+            return []
+        return list(self._items)[-missed:] if missed < len(self._items) else list(self._items)
+
+    def __iter__(self):
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
 @dataclass(slots=True)
 class Status:
     """What the firmware did in its last control tick: telemetry and logs read this."""
@@ -90,7 +118,7 @@ class Firmware:
     frame: LocalFrame
     mission: Mission | None = None
     status: Status = field(default_factory=Status)
-    events: list[Event] = field(default_factory=list)
+    events: EventLog = field(default_factory=EventLog)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -99,6 +127,10 @@ class Firmware:
         self.node_id = int(p["CAN_NODE_ID"])
         self.ids = {"rudder": int(p["CAN_SERVO_ID"]), "esc": int(p["CAN_ESC_ID"]), "nav": int(p["CAN_NAV_ID"])}
         self.health = HealthMonitor.for_ids(self.ids, self.dt, int(p["FS_MISSED"]), p["FS_NODE_TIMEOUT"])
+        self.nav_gate = NavGate(math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"])
+        self._nav_refusal: str | None = None
+        self.rudder_watch = RudderWatch(math.radians(p["RUD_STUCK_DEG"]), p["RUD_STUCK_S"])
+        self._rudder_sent = 0.0  # the rudder command of the previous tick [rad]
         self.speed_ratio = 1.0  # measured speed over DM_SPEED, as the design model is scheduled
         self.estimator = Estimator(design_model_from(p), self.dt, p["EST_GAIN"], self.frame)
         self.controller = control.build(p, self.dt)
@@ -264,9 +296,22 @@ class Firmware:
         if isinstance(msg, NodeStatus):
             self.health.on_node_status(role, msg, now_s)
         elif role == "nav" and isinstance(msg, GlobalNavigationSolution):
-            if _nav_finite(msg):
+            verdict, reason = self.nav_gate.check(
+                msg, self.estimator.predicted_heading(), self.estimator.moving(MOVING_MPS), now_s)
+            if verdict == "reject":
+                self.health.on_refused("nav", reason)
+                if reason != self._nav_refusal:
+                    self.event(now_s, "warning", f"Navigation: {reason}")
+                self._nav_refusal = reason
+                return
+            self._nav_refusal = None
+            if verdict == "realign":
+                self.estimator.realign(msg)
+                self._needs_reset = True  # the reference restarts from the new heading
+                self.event(now_s, "warning", f"Navigation realigned: {reason}")
+            else:
                 self.estimator.on_nav(msg)
-                self.health.on_data("nav", now_s)
+            self.health.on_data("nav", now_s)
         elif role == "rudder" and isinstance(msg, ActuatorStatus):
             if msg.actuator_id == RUDDER_ACTUATOR_ID and math.isfinite(msg.position):
                 self.estimator.on_rudder(msg.position)
@@ -287,6 +332,8 @@ class Firmware:
         self.estimator.retune(design_model_from(p, self.speed_ratio), p["EST_GAIN"])
         self.health.missed_periods = int(p["FS_MISSED"])
         self.health.node_timeout_s = p["FS_NODE_TIMEOUT"]
+        self.nav_gate.jump_rad, self.nav_gate.realign_s = math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"]
+        self.rudder_watch.band_rad, self.rudder_watch.time_s = math.radians(p["RUD_STUCK_DEG"]), p["RUD_STUCK_S"]
         self.speed_mps = p["SPD_CRUISE"]
         self._cruise_raw = self._esc_raw()
         self.man_yaw_rate_radps = math.radians(p["MAN_YAW_RATE"])
@@ -335,6 +382,7 @@ class Firmware:
             self._dispatch(rx, now_s)
         if self.params.version != self._params_version:
             self._apply_params()
+        self._watch_rudder(now_s)
         for role, ok, reason in self.health.update(now_s):
             node = f"{role} node {self.ids[role]}"
             if ok:
@@ -388,6 +436,17 @@ class Firmware:
         st.ticks += 1
         st.mission_index = self.mission_executor.index if self.mission_executor else 0
 
+    def _watch_rudder(self, now_s: float) -> None:
+        if self.health.nodes["rudder"].last_data_s is None:
+            return
+        measured = self.estimator.rudder_rad
+        change = self.rudder_watch.update(self._rudder_sent, measured, now_s)
+        if change is True:
+            self.health.set_fault(
+                "rudder", f"stuck at {math.degrees(measured):+.1f}° (command {math.degrees(self._rudder_sent):+.1f}°)")
+        elif change is False:
+            self.health.set_fault("rudder", None)
+
     def _enter_mode(self, mode: ModeId, est: Estimate, now_s: float) -> None:
         refusal = MODES[mode].enter(self, est)
         if refusal:
@@ -412,16 +471,9 @@ class Firmware:
         # the rudder command last: a plant that waits for it then has the propeller's too
         self.port.send(RawCommand((raw,)))
         self.port.send(ArrayCommand((Command(RUDDER_ACTUATOR_ID, COMMAND_TYPE_UNITLESS, unitless),)))
+        self._rudder_sent = unitless * self.controller.rudder_limit_rad
         self.status.prop_cmd_radps = raw / ESC_RAW_MAX * self.params["ESC_MAX_RADS"]
 
     def _node_status(self, now_s: float) -> None:
         health = HEALTH_OK if self.health.all_ok else HEALTH_WARNING
         self.port.send(NodeStatus(uptime_sec=int(now_s - self.boot_s), health=health, mode=MODE_OPERATIONAL))
-
-
-def _nav_finite(nav: GlobalNavigationSolution) -> bool:
-    """All the fields the firmware uses are finite (a sum is finite only if every term is)."""
-    return math.isfinite(
-        nav.latitude + nav.longitude + sum(nav.orientation_xyzw) + sum(nav.linear_velocity_body)
-        + sum(nav.angular_velocity_body)
-    )

@@ -6,8 +6,9 @@ WPL files all convert to and from it (bridge/missionfile.py), one item for one M
     HeadingLeg   MAV_CMD_CONDITION_YAW: turn to a heading and hold it for hold_s from the start of
                  the item, or (hold_s None) until settled within MIS_SETTLE_DEG for MIS_SETTLE_S
     Waypoint     MAV_CMD_NAV_WAYPOINT: line-of-sight guidance along the line from the previous
-                 waypoint (or from where the vehicle is, for the first), until inside the
-                 acceptance circle or abeam of the waypoint
+                 waypoint (speed changes between them do not count; after a hold or a heading
+                 leg, and for the first, from where the vehicle is), until inside the acceptance
+                 circle or abeam of the waypoint (or at the wheel-over point for the next line)
     SpeedChange  MAV_CMD_DO_CHANGE_SPEED: the cruise speed from now on
     Hold         MAV_CMD_NAV_LOITER_TIME or MAV_CMD_NAV_DELAY: hold the heading it had, hold_s seconds
 
@@ -146,11 +147,19 @@ class MissionExecutor:
         self._p = _Progress()
         self.finished = self.index >= len(self.mission.items)
 
+    def _neighbour_waypoint(self, step: int) -> Waypoint | None:
+        """The waypoint before (step −1) or after (+1) the current item, looking past speed
+        changes (they do not move the vehicle); None if a hold, a heading leg or either end of the
+        mission comes first (the vehicle will not be, or was not, on that line)."""
+        i = self.index + step
+        items = self.mission.items
+        while 0 <= i < len(items) and isinstance(items[i], SpeedChange):
+            i += step
+        return items[i] if 0 <= i < len(items) and isinstance(items[i], Waypoint) else None
+
     def _path_start(self, est: Estimate) -> tuple[float, float]:
-        prev = self.index - 1
-        if prev >= 0 and isinstance(self.mission.items[prev], Waypoint):
-            return self.mission.items[prev].position(self.frame)
-        return est.north_m, est.east_m
+        prev = self._neighbour_waypoint(-1)
+        return prev.position(self.frame) if prev is not None else (est.north_m, est.east_m)
 
     def step(self, fw: Firmware, est: Estimate, now_s: float) -> float:
         """The heading to steer now, advancing through items that are done."""
@@ -193,8 +202,8 @@ class MissionExecutor:
                 sp = los_heading(self.los, est.north_m, est.east_m, est.u, est.v, fw.dt, p["GUID_LOOKAHEAD"],
                                  bool(p["GUID_CRAB"]), p["GUID_CRAB_TAU"], p["GUID_KI"])
                 radius = item.radius_m if item.radius_m else p["GUID_WP_RADIUS"]
-                nxt = self.mission.items[self.index + 1] if self.index + 1 < len(self.mission.items) else None
-                wo = wheel_over_m(self.los, nxt.position(self.frame) if isinstance(nxt, Waypoint) else None,
+                nxt = self._neighbour_waypoint(+1)
+                wo = wheel_over_m(self.los, nxt.position(self.frame) if nxt is not None else None,
                                   math.hypot(est.u, est.v), turn_rate)
                 if not reached(self.los, radius, wo):
                     self.last_heading_rad = sp

@@ -77,6 +77,8 @@ class HeadingHold(Mode):
         return None
 
     def run(self, fw, est, now_s):
+        if fw.setpoint_rad is None:  # the mode the firmware boots in was never entered: hold this heading
+            fw.setpoint_rad = est.psi
         r = fw.manual_yaw(now_s)
         if r:
             fw.setpoint_rad = wrap_pi(fw.setpoint_rad + r * fw.man_yaw_rate_radps * fw.dt)
@@ -95,6 +97,8 @@ class Guided(Mode):
         return None
 
     def run(self, fw, est, now_s):
+        if fw.setpoint_rad is None:
+            fw.setpoint_rad = est.psi
         rate = fw.yaw_rate(now_s)
         if rate:
             fw.setpoint_rad = wrap_pi(fw.setpoint_rad + rate * fw.dt)
@@ -113,7 +117,8 @@ class Auto(Mode):
         return None
 
     def leave(self, fw, now_s):
-        fw.mission_executor.pause(now_s)
+        if fw.mission_executor is not None:  # None: the mission was cleared while it ran
+            fw.mission_executor.pause(now_s)
 
     def run(self, fw, est, now_s):
         sp = fw.mission_executor.step(fw, est, now_s)

@@ -12,8 +12,22 @@ parameters are integers with named choices; in YAML either the name or the numbe
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping
+from typing import Callable, Iterable, Mapping
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = _REPR.maxlong = 40
+_REPR.maxlevel = 2
+
+
+def _shown(value) -> str:
+    """A refused value in a message: its repr, bounded (a file can hold a megabyte string)."""
+    try:
+        return _REPR.repr(value)
+    except ValueError:  # an integer too long to print
+        return f"<an integer of {value.bit_length()} bits>"
 
 
 @dataclass(frozen=True)
@@ -49,20 +63,23 @@ class ParamDef:
             for k, v in self.choices.items():
                 if v == value:
                     return k
-            raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+            raise ValueError(f"{_shown(value)} is not allowed; expected {self.allowed()}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
-        x = float(value)
+            raise ValueError(f"{_shown(value)} is not allowed; expected {self.allowed()}")
+        try:
+            x = float(value)
+        except OverflowError:  # an integer beyond any float
+            raise ValueError(f"{_shown(value)} is out of range; expected {self.allowed()}") from None
         if math.isnan(x) or math.isinf(x):
-            raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+            raise ValueError(f"{_shown(value)} is not allowed; expected {self.allowed()}")
         if self.integer:
             if x != math.floor(x):
-                raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+                raise ValueError(f"{_shown(value)} is not allowed; expected {self.allowed()}")
             x = int(x)
             if self.choices and x not in self.choices:
-                raise ValueError(f"{value!r} is not allowed; expected {self.allowed()}")
+                raise ValueError(f"{_shown(value)} is not allowed; expected {self.allowed()}")
         if not (self.min <= x <= self.max):
-            raise ValueError(f"{value!r} is out of range; expected {self.allowed()}")
+            raise ValueError(f"{_shown(value)} is out of range; expected {self.allowed()}")
         return x
 
     def display(self, value) -> str:
@@ -181,6 +198,13 @@ PARAMS: tuple[ParamDef, ...] = (
        "armed, and no ground-station heartbeat (from any system) for this long: ground-station failsafe"),
     _p("FS_GCS_ACTION", 1, "", 0, 3, "failsafe.gcs_loss_action",
        "what a ground-station failsafe does", integer=True, choices=GCS_LOSS_ACTIONS),
+    _p("NAV_JUMP_DEG", 30.0, "deg", 5, 180, "failsafe.nav_jump_deg",
+       "a navigation heading this far from the estimate's prediction is refused as a jump ..."),
+    _p("NAV_REALIGN_S", 1.0, "s", 0.1, 60, "failsafe.nav_realign_s",
+       "... until it has persisted this long: then it is taken as a realignment"),
+    _p("RUD_STUCK_DEG", 5.0, "deg", 1, 45, "failsafe.rudder_stuck_deg",
+       "the servo reports a position this far from the command, and does not move ..."),
+    _p("RUD_STUCK_S", 1.0, "s", 0.1, 60, "failsafe.rudder_stuck_s", "... for this long: stuck"),
     # Missions and waypoint guidance
     _p("MIS_SETTLE_DEG", 0.5, "deg", 0.01, 45, "mission.settle_band_deg",
        "a heading leg without a hold time is done once within this of its heading ..."),
@@ -226,6 +250,10 @@ class Params:
         self._defs = {p.name: p for p in self.table}
         self._values: dict[str, float | int] = {p.name: p.default for p in self.table}
         self.version = 0  # incremented on every accepted change; the firmware re-reads on change
+        # A joint check of all the values (each is in its own range, but e.g. the design model and
+        # the sliding surface together may leave no controller design): the reason a set of
+        # values is unusable, or None. Whoever runs the firmware installs it (bridge/sim.py).
+        self.check: Callable[["Params"], str | None] | None = None
         for name, value in (values or {}).items():
             self.set(name, value, allow_readonly=True)
 
@@ -242,7 +270,7 @@ class Params:
         try:
             return self._defs[name]
         except KeyError:
-            raise ParamError(f"parameter {name!r} does not exist") from None
+            raise ParamError(f"parameter {_shown(name)} does not exist") from None
 
     def index(self, name: str) -> int:
         return self.table.index(self.definition(name))
@@ -263,6 +291,28 @@ class Params:
         except ValueError as e:
             raise ParamError(f"parameter {name}: {e}") from None
         if self._values[name] != x:
+            old = self._values[name]
             self._values[name] = x
+            why = self.check(self) if self.check is not None else None
+            if why:
+                self._values[name] = old
+                raise ParamError(f"parameter {name}: {p.display(x)} does not work with the other parameters: {why}")
             self.version += 1
         return x
+
+    def update(self, values: Mapping[str, float | int], *, allow_readonly: bool = False) -> None:
+        """Set several parameters at once, all or none (ParamError; the old values stay): the
+        joint check sees only the final values, never a mix of old and new ones."""
+        before, version = dict(self._values), self.version
+        check, self.check = self.check, None
+        try:
+            for name, value in values.items():
+                self.set(name, value, allow_readonly=allow_readonly)
+            why = check(self) if check is not None and self._values != before else None
+            if why:
+                raise ParamError(f"the new values do not work together: {why}")
+        except ParamError:
+            self._values, self.version = before, version
+            raise
+        finally:
+            self.check = check

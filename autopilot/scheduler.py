@@ -94,6 +94,10 @@ class Histogram:
     def mean(self) -> float:
         return self.total / self.n if self.n else 0.0
 
+    def buckets(self) -> list[tuple[float, int]]:
+        """(upper edge [s], count) of every bucket that holds a sample, in order."""
+        return [(self._upper_edge(i), c) for i, c in enumerate(self.counts) if c]
+
     def summary_ms(self) -> dict:
         return {
             "p50_ms": self.percentile(50) * 1e3,

@@ -23,7 +23,7 @@ from typing import Any, Callable, Mapping
 
 from autopilot.scheduler import LockstepClock, Task, WallClock
 from bridge import config
-from bridge.canbus import BusSpec
+from bridge.canbus import BusSpec, BusSpecError
 from bridge.mavlink.vehicle import MavlinkVehicle
 from bridge.paramfile import ParamStore
 from bridge.report import CsvSink
@@ -65,13 +65,34 @@ class Emulator:
         cfg = self.cfg
         if stored:
             cfg = _with_params(cfg, stored)
+            why = config.params_problem(cfg.params)
+            if why:  # each stored value is valid, but not with this configuration
+                from bridge.paramfile import ParamFileError
+
+                raise ParamFileError(f"{self.store.path}: the stored parameters do not work with the configuration: "
+                                     f"{why}; change or remove the file")
         self.log_dir = Path(log_dir) if log_dir else None
+        # Logs that cannot be written (a read-only directory, a full disk) stop logging, not the
+        # vehicle; the vehicle says so (STATUSTEXT) once per log. An explicit --can-log that cannot
+        # be opened is refused at start instead, like any unusable argument.
+        self.log_failures: dict[str, str] = {}
         if self.log_dir:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-        if can_log is None and self.log_dir and not (bus or cfg.bus).in_memory:
+            try:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                self.log_failures[str(self.log_dir)] = f"cannot create: {e.strerror or e}"
+                self.log_dir = None
+        default_can_log = can_log is None and self.log_dir and not (bus or cfg.bus).in_memory
+        if default_can_log:
             can_log = self.log_dir / "can.log"
         clock = LockstepClock() if speedup is None else WallClock(speedup)
-        self.sim = Simulation(cfg, clock=clock, record=True, can_log=str(can_log) if can_log else None, bus=bus)
+        try:
+            self.sim = Simulation(cfg, clock=clock, record=True, can_log=str(can_log) if can_log else None, bus=bus)
+        except BusSpecError as e:
+            if not default_can_log or "cannot write" not in str(e):
+                raise
+            self.log_failures[str(can_log)] = "cannot open"
+            self.sim = Simulation(cfg, clock=clock, record=True, bus=bus)
         self.sim.recorder.keep = keep_log
         self.csv = CsvSink(self.log_dir / "run.csv") if self.log_dir else None
         self.sim.recorder.sink = self.csv
@@ -86,12 +107,26 @@ class Emulator:
             self.sim.close()
             raise
         self.vehicle.load_source = self.sim.scheduler.busy_fraction
+        self._log_reported: set[str] = set()
+        if log_dir:
+            self.vehicle.logging_ok = lambda: not self.log_failures
         mav_in, mav_out = self.vehicle.tasks(self.sim.rate_hz)
         self.sim.scheduler.insert_before("control", mav_in)
         self.sim.scheduler.insert_after("log", mav_out)
+        self.sim.scheduler.add(Task("log_watch", 1, self._watch_logs))
         if start_mission:
             self.sim.start_mission()
         self._closed = False
+
+    def _watch_logs(self, now_s: float) -> None:
+        logs = [self.csv, self.vehicle.tlog, self.sim.frame_log]
+        for log in logs:
+            if log is not None and log.failed and str(log.path) not in self.log_failures:
+                self.log_failures[str(log.path)] = log.failed
+        for path, reason in self.log_failures.items():
+            if path not in self._log_reported:
+                self._log_reported.add(path)
+                self.firmware.event(now_s, "error", f"Logging stopped: {path}: {reason}")
 
     # ---- what users reach for -----------------------------------------------------------------
     @property
@@ -140,6 +175,11 @@ class Emulator:
             if condition():
                 return True
         return False
+
+    def inject(self, event: dict) -> None:
+        """Fault injection, now: a mapping as in a mission's `events:` list, without `at_s`:
+        {"node": {"name": "servo", "silent": True}}, {"rudder_stuck_deg": 8}, {"current": {...}}."""
+        self.sim.inject(event)
 
     def add_task(self, task: Task) -> None:
         self.sim.scheduler.add(task)

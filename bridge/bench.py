@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+from pathlib import Path
 
 from bridge import config
 from bridge.canbus import parse_bus_spec
@@ -87,6 +88,24 @@ def measure(name: str, layers: list[str], plant: str, rate_hz: int, once, repeat
         "realtime_factor": round(tps / rate_hz, 1),
         "runs": repeats,
     }
+
+
+def write_report(result: dict, directory: str | Path) -> tuple[Path, Path]:
+    """bench.json and bench.png (ticks per second by layer and plant, real-time jitter histogram,
+    command-to-actuator latency, start-up time, peak RSS) in `directory`."""
+    import json
+
+    from bridge.paramfile import atomic_write
+    from bridge.report import OutputError, plot_bench
+
+    d = Path(directory)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        atomic_write(d / "bench.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
+    except OSError as e:
+        raise OutputError(f"{d}: cannot write the benchmark report: {e.strerror or e}") from None
+    plot_bench(d / "bench.png", result)
+    return d / "bench.json", d / "bench.png"
 
 
 def run_bench(quick: bool = False, repeats: int = 5, realtime_s: float | None = None) -> dict:
@@ -223,6 +242,8 @@ def realtime(seconds: float = 60.0, rate_hz: int = 50) -> dict:
         "rate_hz": rate_hz,
         "tick_period_error_ms": {k: round(v, 4) for k, v in s.tick_period_error.summary_ms().items()
                                  if k in ("p50_ms", "p99_ms", "max_ms")},
+        # every tick's start error against its due time: (bucket upper edge [ms], ticks)
+        "tick_period_error_histogram": [[round(edge * 1e3, 4), n] for edge, n in s.tick_period_error.buckets()],
         "overruns": s.overruns,
         "cpu_percent_of_one_core": round(100.0 * cpu / wall, 2),
         "command_to_actuator_ms": {
@@ -230,6 +251,7 @@ def realtime(seconds: float = 60.0, rate_hz: int = 50) -> dict:
             "median": round(1e3 * lat[len(lat) // 2], 3) if lat else None,
             "max": round(1e3 * lat[-1], 3) if lat else None,
             "control_period": round(1e3 / rate_hz, 3),
+            "samples_ms": [round(1e3 * x, 3) for x in latencies],
         },
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
     }

@@ -263,6 +263,16 @@ def cmd_run(args) -> int:
     if not args.quiet:
         emu.add_task(Task("status_line", 1.0 / every_s if every_s > 1 else 1,
                           lambda t: print(_status_line(emu), flush=True)))
+        printed = [0]
+
+        def console(now_s: float) -> None:
+            """The firmware's messages (what a ground station gets as STATUSTEXT), as they happen."""
+            events = emu.firmware.events
+            for e in events.since(printed[0]):
+                print(f"{e.t:8.2f} s  {e.severity.upper():<9} {e.text}", flush=True)
+            printed[0] = events.total
+
+        emu.add_task(Task("console", 10, console))
         print(f"auvemu: vehicle {emu.vehicle.sysid}/{emu.vehicle.compid} on {', '.join(emu.addresses())}; "
               f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
     try:
@@ -320,7 +330,33 @@ def cmd_bench(args) -> int:
 
     result = run_bench(quick=args.quick, repeats=args.repeats, realtime_s=args.realtime)
     print(json.dumps(result, indent=None if args.compact else 2))
+    if args.report:
+        from bridge.bench import write_report
+
+        js, png = write_report(result, args.report)
+        print(f"auvemu bench: wrote {js} and {png}", file=sys.stderr)
     return 0
+
+
+def cmd_soak(args) -> int:
+    from bridge.soak import MISSION, run
+
+    if not 0 < args.hours <= 8760:
+        raise UsageError(f"--hours {args.hours:g}: expected a number of simulated hours in (0, 8760]")
+    result = run(args.hours, args.seed, _mission_path(args.mission) if args.mission else MISSION,
+                 args.max_rss_growth_mb)
+    text = json.dumps(result, allow_nan=False)
+    print(text)
+    if args.out:
+        from bridge.paramfile import atomic_write
+
+        try:
+            atomic_write(args.out, text + "\n")
+        except OSError as e:
+            raise UsageError(f"--out {args.out}: cannot write: {e.strerror or e}") from None
+    for failure in result["failures"]:
+        print(f"auvemu soak: FAILED: {failure}", file=sys.stderr)
+    return 0 if result["ok"] else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -388,7 +424,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--compact", action="store_true", help="one-line JSON")
     b.add_argument("--realtime", type=float, metavar="S",
                    help="length of the real-time run with a ground station (default 60 s; 3 s with --quick; 0 skips)")
+    b.add_argument("--report", metavar="DIR", help="also write bench.json and bench.png (needs matplotlib) here")
     b.set_defaults(func=cmd_bench)
+
+    s = sub.add_parser("soak", help="many simulated hours in lockstep: memory growth, time drift; prints JSON",
+                       description="Run the whole vehicle in lockstep with a looping mission and a MAVLink client "
+                                   "polling parameters on loopback. Exit 1 if resident memory grows by more than "
+                                   "--max-rss-growth-mb after warm-up, or if simulated time or time_boot_ms drift.")
+    s.add_argument("--hours", type=float, default=24.0, help="simulated hours (default 24; CI runs 1)")
+    s.add_argument("--mission", metavar="FILE", help="the mission to loop (default config/missions/box_loop.yaml)")
+    s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--max-rss-growth-mb", type=float, default=5.0, metavar="MB")
+    s.add_argument("--out", metavar="FILE", help="also write the JSON here")
+    s.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("params", help="the parameter table; export or import parameter files",
                        description="list: every parameter with its default, unit, range and YAML key. "

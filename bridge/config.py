@@ -24,8 +24,8 @@ from plant.environment import Environment
 from plant.linear import LinearHull
 from plant.nps_auv2 import NpsAuv2Hull
 from plant.vehicle import PlantParams
-from bridge.files import TextFileError, read_utf8
-from bridge.missionfile import item_from_yaml
+from bridge.files import TextFileError, one_line, read_utf8, show, show_key
+from bridge.missionfile import LOCAL_MAX_M, item_from_yaml
 from bridge.canbus import BusSpec, BusSpecError, parse_bus_spec
 from bridge.nodes import NavNoise
 
@@ -87,7 +87,10 @@ class Leaf:
             raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # an integer beyond any float
+            raise ValueError(f"{_show(value)} is out of range; expected {self.allowed()}") from None
         if not math.isfinite(x):
             raise ValueError(f"{_show(value)} is not allowed; expected {self.allowed()}")
         if self.kind == "int":
@@ -100,14 +103,38 @@ class Leaf:
 
 
 def _show(value: Any) -> str:
+    """A value for a one-line message: YAML's flow style for small mappings and lists, a
+    bounded repr for anything else (a hostile file's values can be huge, deep, or multi-line)."""
     if isinstance(value, str):
-        return repr(value)
+        return show(value)
     if isinstance(value, (dict, list)):
-        s = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip()
+        try:
+            s = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip() if _small(value) else ""
+        except (yaml.YAMLError, RecursionError, ValueError):
+            s = ""
+        if not s or "\n" in s:
+            return show(value)
         return s if len(s) < 60 else s[:57] + "..."
     if value is None:
         return "null"
-    return str(value)
+    return show(value) if isinstance(value, int) and not isinstance(value, bool) else str(value)
+
+
+def _small(value: Any, budget: int = 40, depth: int = 6) -> bool:
+    """A mapping or list that safe_dump renders quickly (few nodes, little nesting)."""
+    todo = [(value, 0)]
+    while todo:
+        v, d = todo.pop()
+        budget -= 1
+        if budget < 0 or d > depth:
+            return False
+        if isinstance(v, dict):
+            todo.extend((x, d + 1) for x in (*v.keys(), *v.values()))
+        elif isinstance(v, list):
+            todo.extend((x, d + 1) for x in v)
+        elif isinstance(v, str) and len(v) > 40:
+            return False
+    return True
 
 
 _NPS = NpsAuv2Hull()
@@ -192,8 +219,8 @@ ITEM_SCHEMAS = {
     "waypoint": {
         "lat_deg": Leaf("float", None, -90.0, 90.0, "deg", nullable=True, doc="give north_m/east_m instead"),
         "lon_deg": Leaf("float", None, -180.0, 180.0, "deg", nullable=True, doc="give north_m/east_m instead"),
-        "north_m": Leaf("float", None, -1e6, 1e6, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
-        "east_m": Leaf("float", None, -1e6, 1e6, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
+        "north_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
+        "east_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
         "radius_m": Leaf("float", None, 0.5, 500.0, "m", nullable=True, doc="the GUID_WP_RADIUS parameter"),
         "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
         "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
@@ -207,6 +234,7 @@ ITEM_SCHEMAS = {
 
 NODE_NAMES = ("servo", "esc", "nav")
 HEALTH_NAMES = ("ok", "warning", "error", "critical")
+NAV_ONLY_FAULTS = ("frozen", "heading_offset_deg", "nan")
 
 EVENT_SCHEMAS = {
     "node": {
@@ -216,6 +244,8 @@ EVENT_SCHEMAS = {
         "status_silent": Leaf("bool", None, nullable=True, doc="unchanged"),
         "health": Leaf("choice", None, choices=HEALTH_NAMES, nullable=True, doc="unchanged"),
         "frozen": Leaf("bool", None, nullable=True, doc="unchanged"),
+        "heading_offset_deg": Leaf("float", None, -180.0, 180.0, "deg", nullable=True, doc="unchanged"),
+        "nan": Leaf("bool", None, nullable=True, doc="unchanged"),
     },
     "current": {
         "speed_mps": Leaf("float", 0.0, 0.0, 5.0, "m/s"),
@@ -305,8 +335,12 @@ def read_yaml(path: str | Path) -> dict:
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise ConfigError(f"{p}: YAML syntax error{where}: {problem}") from None
+        problem = getattr(e, "problem", None) or (str(e).splitlines() or ["unreadable"])[0]
+        raise ConfigError(f"{p}: YAML syntax error{where}: {one_line(problem)}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: nested too deeply to read; expected a configuration a few levels deep") from None
+    except ValueError as e:  # PyYAML's constructors: an integer of more than 4300 digits, say
+        raise ConfigError(f"{p}: a value cannot be read: {one_line(str(e), 120)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -315,9 +349,9 @@ def read_yaml(path: str | Path) -> dict:
 
 
 def _unknown(source: str, path: str, key: Any, known) -> ConfigError:
-    near = difflib.get_close_matches(str(key), [str(k) for k in known], n=1)
+    near = difflib.get_close_matches(str(key)[:100], [str(k) for k in known], n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
-    where = f"{path}.{key}" if path else str(key)
+    where = f"{path}.{show_key(key)}" if path else show_key(key)
     allowed = ", ".join(str(k) for k in known)
     return ConfigError(f"{source}: {where}: unknown key{hint}; allowed here: {allowed}")
 
@@ -331,7 +365,7 @@ def _check_tree(data: Any, schema: dict, source: str, path: str) -> dict:
         if key not in schema:
             raise _unknown(source, path, key, schema)
         spec = schema[key]
-        kp = f"{path}.{key}" if path else str(key)
+        kp = f"{path}.{show_key(key)}" if path else show_key(key)
         if isinstance(spec, dict):
             out[key] = _check_tree(value, spec, source, kp)
         else:
@@ -342,13 +376,21 @@ def _check_tree(data: Any, schema: dict, source: str, path: str) -> dict:
     return out
 
 
+# every section of the parameters' yaml paths ("hosmc", "mavlink.streams", ...)
+_YAML_SECTIONS = {p.yaml.rsplit(".", 1)[0] for p in PARAMS if "." in p.yaml}
+_YAML_SECTIONS |= {s.rsplit(".", i)[0] for s in list(_YAML_SECTIONS) for i in range(1, s.count(".") + 1)}
+
+
 def _flatten(data: Any, source: str, path: str) -> dict[str, Any]:
+    """The `autopilot:` section as {dotted key: value}. A mapping is only entered where the
+    parameters have a section, so a wrong key stops the walk at once (a file of aliases to
+    aliases — small to read, exponential to walk — or a mapping nested a thousand deep)."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: {path}: {_show(data)} is not allowed; expected a mapping")
     flat = {}
     for k, v in data.items():
-        kp = f"{path}.{k}"
-        if isinstance(v, dict):
+        kp = f"{path}.{show_key(k)}"
+        if isinstance(v, dict) and isinstance(k, str) and kp[len("autopilot."):] in _YAML_SECTIONS:
             flat.update(_flatten(v, source, kp))
         else:
             flat[kp] = v
@@ -388,7 +430,7 @@ def _single_key(entry: Any, source: str, path: str, kinds: Mapping, extra: tuple
         if k not in kinds:
             raise _unknown(source, path, k, (*extra, *kinds))
     if len(keys) != 1:
-        got = ", ".join(map(str, keys)) or "none"
+        got = ", ".join(map(show_key, keys[:5])) + (", ..." if len(keys) > 5 else "") or "none"
         raise ConfigError(f"{source}: {path}: needs exactly one of {', '.join(kinds)}; got {got}")
     return keys[0], entry[keys[0]]
 
@@ -418,7 +460,7 @@ def _check_items(data: Any, source: str) -> list[tuple[str, dict]]:
     return items
 
 
-def _check_events(data: Any, source: str) -> list[SimEvent]:
+def check_events(data: Any, source: str) -> list[SimEvent]:
     events = []
     at_leaf = Leaf("float", None, 0.0, 1e7, "s")
     for i, entry in enumerate(_check_list(data, source, "events")):
@@ -437,6 +479,11 @@ def _check_events(data: Any, source: str) -> list[SimEvent]:
             for k, leaf in spec.items():
                 if value[k] is None and leaf.default is None and not leaf.nullable:
                     raise ConfigError(f"{source}: {path}.{kind}.{k}: missing; expected {leaf.allowed()}")
+            if kind == "node" and value["name"] != "nav":
+                for k in NAV_ONLY_FAULTS:
+                    if value[k] is not None:
+                        raise ConfigError(f"{source}: {path}.node.{k}: {value[k]!r} is not allowed for the "
+                                          f"{value['name']} node; only the nav node has it")
         else:
             try:
                 value = spec.coerce(body)
@@ -470,7 +517,7 @@ def check_layer(data: dict, source: str, base_dir: Path | None = None) -> Layer:
         elif key == "items":
             layer.items = _check_items(value, source)
         elif key == "events":
-            layer.events = _check_events(value, source)
+            layer.events = check_events(value, source)
         elif key in SCHEMA:
             rest[key] = value
         else:
@@ -482,6 +529,23 @@ def check_layer(data: dict, source: str, base_dir: Path | None = None) -> Layer:
 def load_layer(path: str | Path) -> Layer:
     p = Path(path)
     return check_layer(read_yaml(p), str(p), p.parent)
+
+
+def load_mission_layer(path: str | Path) -> Layer:
+    """A mission file: YAML as any layer; a QGroundControl .plan or a WPL 110 file (what a ground
+    station saves) as its items, and the .plan's home point."""
+    from bridge.missionfile import MissionFileError, item_to_yaml, kind_of, read_mission
+
+    p = Path(path)
+    try:
+        if kind_of(p) == "yaml":
+            return load_layer(p)
+        mission, home = read_mission(p)
+    except MissionFileError as e:
+        raise ConfigError(str(e)) from None
+    tree = {"home": {"lat_deg": home[0], "lon_deg": home[1]}} if home else {}
+    layer = check_layer({**tree, "items": [item_to_yaml(i) for i in mission.items]}, str(p), p.parent)
+    return layer
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -520,7 +584,22 @@ def assemble(layers: list[Layer]) -> SimConfig:
         if layer.events is not None:
             events = layer.events
     sources = tuple(layer.source for layer in stack)
-    return _build(tree, params, items, events, sources, [(layer.source, layer.tree) for layer in stack])
+    cfg = _build(tree, params, items, events, sources, [(layer.source, layer.tree) for layer in stack])
+    why = params_problem(cfg.params)
+    if why:
+        src = next((layer.source for layer in reversed(stack) if layer.params), sources[-1] if sources else "configuration")
+        raise ConfigError(f"{src}: autopilot: the parameters do not work together: {why}")
+    return cfg
+
+
+def params_problem(values: Mapping[str, float | int]) -> str | None:
+    """Why these parameter values (each valid on its own) give the firmware no controller, or an
+    estimator that diverges; None if they work (autopilot.control.design_problem)."""
+    from autopilot import control
+    from autopilot.params import Params
+
+    params = Params(values=values)
+    return control.design_problem(params, 1.0 / int(params["LOOP_RATE_HZ"]))
 
 
 def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
@@ -630,7 +709,7 @@ def load(
     if config is not None:
         layers.append(load_layer(config))
     if mission is not None:
-        layers.append(load_layer(mission))
+        layers.append(load_mission_layer(mission))
     if overrides:
         nested: dict = {}
         for dotted, value in overrides.items():

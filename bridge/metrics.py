@@ -92,7 +92,8 @@ def rudder_before(cols: dict, first_row: int) -> float:
     return cols["rudder_cmd_deg"][first_row - 1] if first_row > 0 else cols["rudder_deg"][0]
 
 
-ON_LINE_M = 1.0  # a vehicle is "on the line" once it has come this close to it
+ON_LINE_M = 1.0  # a vehicle is "on the line" once it has come this close to it ...
+ON_LINE_COURSE_DEG = 10.0  # ... with its course over ground within this of the line's direction
 
 
 def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
@@ -120,7 +121,9 @@ def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
 def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
     """Per-waypoint metrics from the plant's true track: the cross-track error to the line the
     vehicle followed (from the previous waypoint, or from where it started), RMS and max over the
-    leg and RMS once on the line (after first coming within ON_LINE_M), and the time to reach."""
+    leg and RMS once on the line (from the first sample within ON_LINE_M of it with the course over
+    ground within ON_LINE_COURSE_DEG of its direction: a leg that starts from where the vehicle is
+    begins on its line, but not yet along it), and the time to reach."""
     from autopilot.guidance import cross_track
     from autopilot.mission import Waypoint
 
@@ -143,7 +146,11 @@ def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
                           for n, e in zip(cols["north_m"][idx], cols["east_m"][idx])])
             entry["cross_track_error_rms_m"] = float(np.sqrt(np.mean(y**2)))
             entry["cross_track_error_max_m"] = float(np.max(np.abs(y)))
-            near = np.nonzero(np.abs(y) <= ON_LINE_M)[0]
+            north_i, east_i = cols["north_m"][idx], cols["east_m"][idx]
+            course = np.arctan2(np.gradient(east_i), np.gradient(north_i)) if len(idx) > 1 else np.zeros(1)
+            line = math.atan2(path.end[1] - path.start[1], path.end[0] - path.start[0])
+            along = np.abs(np.angle(np.exp(1j * (course - line)))) <= math.radians(ON_LINE_COURSE_DEG)
+            near = np.nonzero((np.abs(y) <= ON_LINE_M) & along)[0]
             if len(near):
                 entry["cross_track_error_rms_on_line_m"] = float(np.sqrt(np.mean(y[near[0]:] ** 2)))
         if entry["reached"]:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from autopilot.mission import HeadingLeg, Hold, Mission, MissionItem, SpeedChange, Waypoint
-from bridge.files import TextFileError, read_utf8
+from bridge.files import TextFileError, one_line, read_utf8, show
 
 # MAVLink numbers (common.xml), so that this module needs no dialect import
 CMD_NAV_WAYPOINT, CMD_NAV_LOITER_TIME, CMD_NAV_DELAY, CMD_CONDITION_YAW, CMD_DO_CHANGE_SPEED = 16, 19, 93, 115, 178
@@ -40,6 +40,9 @@ COMMAND_FRAMES = (FRAME_MISSION, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_
                   FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_LOCAL_NED)
 MISSION_UNSUPPORTED_FRAME, MISSION_UNSUPPORTED, MISSION_INVALID_PARAM1 = 2, 3, 6  # MAV_MISSION_RESULT
 SPEED_RANGE = (0.0, 3.0)  # m/s, SPD_CRUISE's range
+# A local waypoint's north and east: MISSION_ITEM_INT carries them as metres × 1e4 in an int32
+# (±214.7 km), so a mission must stay within that to be downloaded as it was uploaded.
+LOCAL_MAX_M = 200_000.0
 COMMAND_NAMES = {CMD_NAV_WAYPOINT: "NAV_WAYPOINT", CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME", CMD_NAV_DELAY: "NAV_DELAY",
                  CMD_CONDITION_YAW: "CONDITION_YAW", CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
 
@@ -121,10 +124,10 @@ def from_item(raw: RawItem) -> MissionItem:
             raise _invalid(7, f"{name}: altitude {raw.z!r}: expected a number")
         radius = raw.p2 or None
         if raw.frame == FRAME_LOCAL_NED:
-            if not (math.isfinite(raw.x) and abs(raw.x) <= 1e6):
-                raise _invalid(5, f"{name}: north {raw.x!r} m: expected within 1000 km of home")
-            if not (math.isfinite(raw.y) and abs(raw.y) <= 1e6):
-                raise _invalid(6, f"{name}: east {raw.y!r} m: expected within 1000 km of home")
+            if not (math.isfinite(raw.x) and abs(raw.x) <= LOCAL_MAX_M):
+                raise _invalid(5, f"{name}: north {raw.x!r} m: expected within {LOCAL_MAX_M / 1e3:g} km of home")
+            if not (math.isfinite(raw.y) and abs(raw.y) <= LOCAL_MAX_M):
+                raise _invalid(6, f"{name}: east {raw.y!r} m: expected within {LOCAL_MAX_M / 1e3:g} km of home")
             return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0)
         if not (math.isfinite(raw.x) and -90.0 <= raw.x <= 90.0) or raw.x == 0.0 and raw.y == 0.0:
             raise _invalid(5, f"{name}: latitude {raw.x!r}: expected -90..90 (and not 0, 0)")
@@ -248,17 +251,27 @@ def to_plan(mission: Mission, home: tuple[float, float], cruise_speed: float = 1
     return json.dumps(plan, indent=4) + "\n"
 
 
-def _raw_from_params(command: int, frame: int, params: list, autocontinue: bool, where: str) -> RawItem:
+def _raw_from_params(command: int, frame: int, params: list, autocontinue, where: str) -> RawItem:
+    if not (0 <= command <= 0xFFFF and 0 <= frame <= 0xFF):
+        raise MissionFileError(f"{where}: command {show(command)}, frame {show(frame)}: expected MAVLink's "
+                               "command 0..65535 and frame 0..255")
+    if isinstance(autocontinue, bool) or autocontinue in (0, 1):
+        autocontinue = int(autocontinue)
+    else:
+        raise MissionFileError(f"{where}: autoContinue: {show(autocontinue)} is not allowed; expected true or false")
     if not isinstance(params, list) or len(params) != 7:
-        raise MissionFileError(f"{where}: params: expected a list of 7 numbers")
+        raise MissionFileError(f"{where}: params: {show(params)} is not allowed; expected a list of 7 numbers")
     p = []
     for k, v in enumerate(params):
         if v is None:
             v = math.nan
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise MissionFileError(f"{where}: params[{k}]: {v!r} is not a number")
-        p.append(float(v))
-    return RawItem(command, frame, p[0], p[1], p[2], p[3], p[4], p[5], p[6], int(autocontinue))
+            raise MissionFileError(f"{where}: params[{k}]: {show(v)} is not a number")
+        try:
+            p.append(float(v))
+        except OverflowError:  # an integer beyond any float
+            raise MissionFileError(f"{where}: params[{k}]: {show(v)} is out of range") from None
+    return RawItem(command, frame, p[0], p[1], p[2], p[3], p[4], p[5], p[6], autocontinue)
 
 
 def _items_from_raw(raws: list[tuple[str, RawItem]]) -> tuple[MissionItem, ...]:
@@ -276,24 +289,52 @@ def from_plan(text: str, source: str) -> tuple[Mission, tuple[float, float] | No
         plan = json.loads(text)
     except json.JSONDecodeError as e:
         raise MissionFileError(f"{source}: not JSON (line {e.lineno}, column {e.colno}): {e.msg}") from None
+    except RecursionError:
+        raise MissionFileError(f"{source}: nested too deeply to read; expected a QGroundControl plan") from None
+    except ValueError as e:  # json's int(): a number of more than 4300 digits
+        raise MissionFileError(f"{source}: a value cannot be read: {one_line(str(e), 120)}") from None
     if not isinstance(plan, dict) or plan.get("fileType") != "Plan" or not isinstance(plan.get("mission"), dict):
         raise MissionFileError(f"{source}: not a QGroundControl plan (fileType 'Plan' with a 'mission')")
     m = plan["mission"]
+    items = m.get("items", [])
+    if not isinstance(items, list):
+        raise MissionFileError(f"{source}: mission.items: {show(items)} is not allowed; expected a list of items")
     raws = []
-    for i, it in enumerate(m.get("items", [])):
+    for i, it in enumerate(items):
         where = f"{source}: mission.items[{i}]"
         if not isinstance(it, dict) or it.get("type") != "SimpleItem":
             kind = it.get("type") if isinstance(it, dict) else it
-            raise MissionFileError(f"{where}: type {kind!r} is not supported; expected SimpleItem "
+            raise MissionFileError(f"{where}: type {show(kind)} is not supported; expected SimpleItem "
                                    "(complex items such as surveys: convert them to waypoints in QGC first)")
         cmd, frame = it.get("command"), it.get("frame")
-        if not isinstance(cmd, int) or not isinstance(frame, int):
-            raise MissionFileError(f"{where}: command and frame must be integers")
+        if isinstance(cmd, bool) or isinstance(frame, bool) or not isinstance(cmd, int) or not isinstance(frame, int):
+            raise MissionFileError(f"{where}: command {show(cmd)} and frame {show(frame)}: expected integers")
         raws.append((where, _raw_from_params(cmd, frame, it.get("params"), it.get("autoContinue", True), where)))
-    home = m.get("plannedHomePosition")
-    home_pt = (float(home[0]), float(home[1])) if isinstance(home, list) and len(home) >= 2 else None
-    name = (plan.get("auvemu") or {}).get("name", "") if isinstance(plan.get("auvemu"), dict) else ""
+    home_pt = _home_point(m.get("plannedHomePosition"), source)
+    meta = plan.get("auvemu")
+    name = meta.get("name", "") if isinstance(meta, dict) else ""
+    if not isinstance(name, str):
+        raise MissionFileError(f"{source}: auvemu.name: {show(name)} is not allowed; expected a string")
     return Mission(_items_from_raw(raws), name), home_pt
+
+
+def _home_point(home, source: str) -> tuple[float, float] | None:
+    """plannedHomePosition [lat, lon, alt] as (lat, lon); None if the plan has none."""
+    if home is None:
+        return None
+    ok = isinstance(home, list) and len(home) >= 2 and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in home[:2])
+    if ok:
+        try:
+            lat, lon = float(home[0]), float(home[1])
+        except OverflowError:
+            ok = False
+        else:
+            ok = math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0
+    if not ok:
+        raise MissionFileError(f"{source}: mission.plannedHomePosition: {show(home)} is not allowed; "
+                               "expected [latitude -90..90, longitude -180..180, altitude]")
+    return lat, lon
 
 
 # ---- QGC WPL 110 (MAVProxy's wp load / wp save) ----------------------------------------------------
@@ -326,7 +367,7 @@ def from_wpl(text: str, source: str) -> Mission:
             params = [float(v) for v in cells[4:11]]
             autocontinue = int(cells[11])
         except ValueError:
-            raise MissionFileError(f"{where}: {line.strip()!r}: fields must be numbers") from None
+            raise MissionFileError(f"{where}: {show(line.strip())}: fields must be numbers") from None
         raws.append((where, _raw_from_params(command, frame, params, bool(autocontinue), where)))
     return Mission(_items_from_raw(raws))
 

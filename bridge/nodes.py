@@ -118,14 +118,23 @@ class NavNode(EmulatedNode):
     frame: LocalFrame = field(default_factory=lambda: LocalFrame(0.0, 0.0))
     noise: NavNoise = NavNoise()
     rng: random.Random = field(default_factory=lambda: random.Random(0))
-    frozen: GlobalNavigationSolution | None = None  # fault injection: repeat this solution
+    # fault injection: repeat the last solution; add a heading offset (a step, in one sample);
+    # send NaN for the yaw rate
+    frozen: bool = False
+    heading_offset_deg: float = 0.0
+    nan: bool = False
+    last: GlobalNavigationSolution | None = None
 
     def solution(self, state: PlantState, env: Environment, now_us: int) -> GlobalNavigationSolution:
-        if self.frozen is not None:
-            return self.frozen
+        if self.frozen and self.last is not None:
+            return self.last
+        self.last = nav = self._solution(state, env, now_us)
+        return nav
+
+    def _solution(self, state: PlantState, env: Environment, now_us: int) -> GlobalNavigationSolution:
         n = self.noise
         g = self.rng.gauss
-        psi = state.psi + math.radians(
+        psi = state.psi + math.radians(self.heading_offset_deg +
             n.heading_bias_deg + (g(0.0, n.heading_noise_deg) if n.heading_noise_deg else 0.0))
         r = state.r + math.radians(
             n.yaw_rate_bias_dps + (g(0.0, n.yaw_rate_noise_dps) if n.yaw_rate_noise_dps else 0.0))
@@ -140,5 +149,5 @@ class NavNode(EmulatedNode):
             timestamp=now_us, longitude=lon, latitude=lat,
             orientation_xyzw=yaw_to_quaternion_xyzw(psi),
             linear_velocity_body=(ub, vb, 0.0),
-            angular_velocity_body=(0.0, 0.0, r),
+            angular_velocity_body=(0.0, 0.0, math.nan if self.nan else r),
         )

@@ -69,16 +69,18 @@ def _csv_cell(x):
 
 class CsvSink:
     """The full-rate log streamed to a file as the run goes (for runs too long to keep in memory).
-    A write that fails (disk full, read-only directory) stops the log, not the vehicle."""
+    A file that cannot be opened or written (disk full, read-only directory) stops the log, not the
+    vehicle: `failed` says why, and the vehicle tells the ground station."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self.failed: str | None = None
         try:
             self._f = open(self.path, "w", newline="")
         except OSError as e:
-            raise OutputError(f"{self.path}: cannot write the log: {e.strerror or e}") from None
+            self.failed = f"cannot open: {e.strerror or e}"
+            return
         self._w = csv.writer(self._f)
-        self.failed: str | None = None
         self._safe(lambda: self._w.writerow(LOG_COLUMNS))
 
     def _safe(self, fn) -> None:
@@ -93,7 +95,11 @@ class CsvSink:
         self._safe(lambda: self._w.writerow([_csv_cell(x) for x in row]))
 
     def close(self) -> None:
-        self._safe(self._f.close)
+        if hasattr(self, "_f"):
+            try:
+                self._f.close()
+            except (OSError, ValueError) as e:
+                self.failed = self.failed or str(e)
 
 
 def write_csv(path: str | Path, rows: Sequence[tuple]) -> None:
@@ -229,6 +235,82 @@ def plot_compare(path: str | Path, runs: list[tuple[str, dict, bool]], title: st
     ax[2].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_bench(path: str | Path, result: dict) -> None:
+    """`auvemu bench --report`: one figure of the benchmark's figures."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    # lockstep speed, layer by layer, both plants
+    rows = result["results"]
+    def label(r: dict) -> str:
+        return "+".join(r["layers"]) + (" (virtual)" if r["bus"] == "virtual" else "")
+
+    labels = list(dict.fromkeys(label(r) for r in rows))
+    width = 0.38
+    for j, plant in enumerate(("linear", "nps_auv2")):
+        by_label = {label(r): r["ticks_per_s"] for r in rows if r["plant"] == plant}
+        vals = [by_label.get(k, 0) for k in labels]
+        xs = [i + (j - 0.5) * width for i in range(len(labels))]
+        bars = ax[0, 0].bar(xs, vals, width, label=plant)
+        ax[0, 0].bar_label(bars, labels=[f"{v:,.0f}" for v in vals], fontsize=7)
+    ax[0, 0].set_xticks(range(len(labels)), labels, fontsize=8)
+    ax[0, 0].set_ylabel("lockstep ticks per second (median)")
+    ax[0, 0].set_title("lockstep speed by layer\n(50 Hz loop: 2,500 ticks/s is 50x real time)", fontsize=9)
+    ax[0, 0].legend(fontsize=8)
+    rt = result.get("realtime")
+    if rt:
+        import numpy as np
+
+        hist = rt.get("tick_period_error_histogram") or []
+        e = rt["tick_period_error_ms"]
+        if hist:
+            # the scheduler's fine buckets, summed into 40 log-spaced bins
+            top = max(edge for edge, _ in hist)
+            bins = np.geomspace(1e-3, max(top, 2e-3) * 1.0001, 41)
+            counts, _ = np.histogram([edge for edge, _ in hist], bins=bins, weights=[n for _, n in hist])
+            ax[0, 1].stairs(counts, bins, fill=True, alpha=0.7)
+            ax[0, 1].set_xscale("log")
+            ax[0, 1].set_yscale("log")
+            for q, style in (("p50_ms", ":"), ("p99_ms", "--")):
+                ax[0, 1].axvline(max(e[q], 1e-3), color="k", ls=style, lw=0.8, label=q.replace("_ms", ""))
+            ax[0, 1].legend(fontsize=8)
+        ax[0, 1].set_title(f"real-time tick start error ({rt['seconds']:g} s, a ground station connected)\n"
+                           f"p50 {e['p50_ms']:.3f} ms, p99 {e['p99_ms']:.3f} ms, max {e['max_ms']:.2f} ms, "
+                           f"{rt['overruns']} overruns", fontsize=9)
+        ax[0, 1].set_xlabel("lateness against the tick's due time [ms]")
+        ax[0, 1].set_ylabel("ticks")
+        lat = rt["command_to_actuator_ms"]
+        samples = lat.get("samples_ms") or []
+        if samples:
+            ax[1, 0].plot(range(1, len(samples) + 1), samples, "o", ms=4)
+        ax[1, 0].axhline(lat["control_period"], color="k", ls="--", lw=0.8, label="control period")
+        ax[1, 0].set_title(f"command-to-actuator latency: CONDITION_YAW sent -> first ArrayCommand on it\n"
+                           f"median {lat['median']} ms, max {lat['max']} ms", fontsize=9)
+        ax[1, 0].set_xlabel("command number")
+        ax[1, 0].set_ylabel("latency [ms]")
+        ax[1, 0].set_ylim(bottom=0)
+        ax[1, 0].legend(fontsize=8)
+    m = result.get("machine", {})
+    codec = result.get("codec_us_per_tick", {})
+    text = [
+        f"start-up to first HEARTBEAT: {result.get('startup_to_first_heartbeat_s')} s",
+        f"peak RSS (real-time run): {rt['peak_rss_mb'] if rt else '-'} MB",
+        f"CPU, real time: {rt['cpu_percent_of_one_core'] if rt else '-'} % of one core",
+        "DroneCAN codec per tick (encode / decode):",
+        f"  ours {codec.get('ours_encode_us')} / {codec.get('ours_decode_us')} µs, "
+        f"pydronecan {codec.get('pydronecan_encode_us')} / {codec.get('pydronecan_decode_us')} µs",
+        f"statistic: {result.get('statistic')} of repeated {result.get('sim_time_s')} s runs",
+        f"machine: {m.get('cpu', '')}, {m.get('cores')} cores, {m.get('implementation')} {m.get('python')}",
+    ]
+    ax[1, 1].axis("off")
+    ax[1, 1].text(0.0, 0.95, "\n".join(text), va="top", fontsize=9, family="monospace")
+    for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
+        a.grid(alpha=0.3)
+    fig.suptitle("auvemu bench", fontsize=11)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)

@@ -34,7 +34,7 @@ from autopilot.messages import (
 from autopilot.modes import ModeId
 from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
-from bridge.config import HEALTH_NAMES, SimConfig
+from bridge.config import HEALTH_NAMES, SimConfig, check_events
 from bridge.canbus import BusSpec, BusSpecError, FrameLog, open_bus, private_channel
 from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.memory_bus import MemoryBus
@@ -167,8 +167,13 @@ class PlantBoard:
                 node.status_silent = value["status_silent"]
             if value["health"] is not None:
                 node.health = HEALTH_NAMES.index(value["health"])
-            if value["frozen"] is not None and node is self.nav:
-                self.nav.frozen = self.nav.solution(self.state, self.env, 0) if value["frozen"] else None
+            if node is self.nav:
+                if value["frozen"] is not None:
+                    self.nav.frozen = value["frozen"]
+                if value["heading_offset_deg"] is not None:
+                    self.nav.heading_offset_deg = value["heading_offset_deg"]
+                if value["nan"] is not None:
+                    self.nav.nan = value["nan"]
         else:  # the schema admits no other kind
             raise ValueError(f"unknown event kind {kind!r}")
 
@@ -210,6 +215,9 @@ class Simulation:
             ch = self.can_channel
             fw_port = CanPort(open_bus(self.bus_spec, ch), ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch_name)
             board_port = CanPort(open_bus(self.bus_spec, ch), None, BOARD_RX, channel=ch_name)
+            # each side listens to its peers only: the firmware to its three nodes, the board to the autopilot
+            fw_port.known_sources = frozenset(int(self.params[k]) for k in ("CAN_SERVO_ID", "CAN_ESC_ID", "CAN_NAV_ID"))
+            board_port.known_sources = frozenset((ap_id,))
             self._ports = [fw_port, board_port]
             for port in self._ports:
                 port.frame_cap = max(64, int(2 * LINE_RATE_FRAMES_PER_S / self.rate_hz))
@@ -222,6 +230,7 @@ class Simulation:
             self.layers = ("core", "bus")
         self._clocked = [fw_port, board_port]
         self.firmware = Firmware(self.params, fw_port, self.frame, mission=cfg.mission if cfg.mission.items else None)
+        self.params.check = design_check(self.rate_hz)  # no write may leave the firmware without a controller
         self.board = PlantBoard(cfg, board_port, self.params, self.rate_hz, self.frame)
         self.recorder = Recorder(enabled=record)
         self._events = list(cfg.events)
@@ -247,6 +256,12 @@ class Simulation:
     def start_mission(self) -> None:
         """Arm and enter AUTO at the first tick where every node is healthy (mission start)."""
         self.firmware.autostart = True
+
+    def inject(self, event: dict, source: str = "inject") -> None:
+        """Apply one simulation event now: a mapping as in a mission's `events:` list, without
+        `at_s` (e.g. {"node": {"name": "nav", "frozen": True}}); validated like the file is."""
+        (ev,) = check_events([{**event, "at_s": 0.0}], source)
+        self.board.apply_event(ev.kind, ev.value)
 
     def _run_events(self, now_s: float) -> None:
         for port in self._clocked:
@@ -292,6 +307,24 @@ class Simulation:
     @property
     def now_s(self) -> float:
         return self.scheduler.now_s
+
+
+def design_check(rate_hz: int):
+    """Params.check for a firmware running at `rate_hz`: refuse values that leave no controller
+    design or make the estimator diverge (the firmware would fail at its next tick), at this rate
+    and at the rate LOOP_RATE_HZ asks for from the next start (the stored values must start)."""
+    from autopilot.control import design_problem
+
+    def check(params) -> str | None:
+        why = design_problem(params, 1.0 / rate_hz)
+        later = int(params["LOOP_RATE_HZ"])
+        if why is None and later != rate_hz:
+            why = design_problem(params, 1.0 / later)
+            if why:
+                why = f"at LOOP_RATE_HZ {later} (from the next start): {why}"
+        return why
+
+    return check
 
 
 def _wrap(a: float) -> float:

@@ -32,7 +32,7 @@ from bridge.config import SimConfig
 from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.metrics import leg_metrics, rudder_before
 from bridge.report import leg_json
-from bridge.sim import BOARD_RX, FIRMWARE_RX, LOG_COLUMNS, PlantBoard, Recorder
+from bridge.sim import BOARD_RX, FIRMWARE_RX, LOG_COLUMNS, PlantBoard, Recorder, design_check
 
 STARTUP_WAIT_S = 30.0
 
@@ -95,6 +95,7 @@ class PlantProcess(_Process):
                          startup_wait_s=startup_wait_s)
         self.board = PlantBoard(cfg, self.port, self.params, self.rate_hz,
                                 LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg))
+        self.port.known_sources = frozenset((int(self.params["CAN_NODE_ID"]),))  # the plant listens to the autopilot
         if lockstep:
             ap_id = int(self.params["CAN_NODE_ID"])
             self.port.gate = lambda rx: rx.source_node_id == ap_id and type(rx.message) is ArrayCommand
@@ -167,6 +168,8 @@ class AutopilotProcess(_Process):
                          startup_wait_s=startup_wait_s)
         self.firmware = Firmware(self.params, self.port, LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg),
                                  mission=cfg.mission if cfg.mission.items else None)
+        self.params.check = design_check(self.rate_hz)
+        self.port.known_sources = frozenset(int(self.params[k]) for k in ("CAN_SERVO_ID", "CAN_ESC_ID", "CAN_NAV_ID"))
         self.firmware.autostart = bool(cfg.mission.items)
         nav_id = int(self.params["CAN_NAV_ID"])
         self._is_nav = lambda rx: rx.source_node_id == nav_id and type(rx.message) is GlobalNavigationSolution

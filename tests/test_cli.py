@@ -91,9 +91,14 @@ def test_compare_runs_every_controller(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
-def test_bench_prints_json():
-    r = auvemu("bench", "--quick")
+def test_bench_prints_json_and_writes_its_report(tmp_path):
+    r = auvemu("bench", "--quick", "--report", tmp_path / "bench")
     out = json.loads(r.stdout)
+    assert json.loads((tmp_path / "bench" / "bench.json").read_text()) == out
+    assert (tmp_path / "bench" / "bench.png").read_bytes()[:4] == b"\x89PNG"
+    hist = out["realtime"]["tick_period_error_histogram"]
+    assert sum(n for _, n in hist) == out["realtime"]["seconds"] * 50 - 1  # every tick after the first
+    assert len(out["realtime"]["command_to_actuator_ms"]["samples_ms"]) == out["realtime"]["command_to_actuator_ms"]["samples"]
     assert {"results", "machine", "codec_us_per_tick", "realtime", "startup_to_first_heartbeat_s"} <= set(out)
     for res in out["results"]:
         assert {"name", "plant", "layers", "rate_hz", "ticks", "ticks_per_s", "realtime_factor"} <= set(res)
@@ -123,3 +128,20 @@ def test_help_lists_the_commands():
     r = auvemu("--help")
     for cmd in ("mission", "compare", "bench", "params"):
         assert cmd in r.stdout
+
+
+def test_a_ground_station_mission_file_runs_as_it_is(tmp_path):
+    """`auvemu mission` (and `run --mission`) take a QGC .plan or a WPL file as well as YAML."""
+    out = {}
+    for suffix in (".plan", ".waypoints"):
+        f = tmp_path / f"lawn{suffix}"
+        auvemu("mission", "convert", MISSIONS / "lawnmower.yaml", f)
+        out[suffix] = json.loads(auvemu("mission", f, "--json").stdout)
+    for report in out.values():
+        assert len(report["waypoints"]) == 7 and all(w["reached"] for w in report["waypoints"])
+    assert [w["north_m"] for w in out[".plan"]["waypoints"]] == pytest.approx(
+        [w["north_m"] for w in out[".waypoints"]["waypoints"]], abs=0.01)
+    bad = tmp_path / "bad.plan"
+    bad.write_text("{not json")
+    r = auvemu("mission", bad, check=False)
+    assert r.returncode == 2 and r.stderr.startswith(f"auvemu: error: {bad}: not JSON") and r.stderr.count("\n") == 1

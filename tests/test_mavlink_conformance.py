@@ -638,3 +638,24 @@ def test_tlog_is_readable_by_mavlogdump(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("HEARTBEAT") >= 3 and "COMMAND_ACK" in out.stdout
     assert (tmp_path / "logs" / "run.csv").stat().st_size > 0 and (tmp_path / "logs" / "can.log").stat().st_size > 0
+
+
+def test_px4_encoded_set_mode_from_mavsdk(mav_client):
+    """MAVSDK sends DO_SET_MODE in PX4's (main, sub) encoding to a generic autopilot:
+    AUTO/MISSION is AUTO, AUTO/LOITER holds heading, anything else with a sub mode is refused."""
+    from autopilot.mission import HeadingLeg, Mission
+
+    c = mav_client
+    c.emu.firmware.load_mission(Mission((HeadingLeg(30.0, 10.0),)), c.emu.now_s)
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 4).result == M.MAV_RESULT_ACCEPTED
+    c.step(0.1)
+    assert c.emu.firmware.mode == ModeId.AUTO
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3).result == M.MAV_RESULT_ACCEPTED
+    c.step(0.1)
+    assert c.emu.firmware.mode == ModeId.HEADING_HOLD
+    c.mark()
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 6).result == M.MAV_RESULT_DENIED  # AUTO/LAND
+    assert any("PX4 mode (main 4.0, sub 6.0) has no counterpart" in t for t in c.texts())
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 0).result == M.MAV_RESULT_ACCEPTED  # ArduSub's 4: GUIDED
+    c.step(0.1)
+    assert c.emu.firmware.mode == ModeId.GUIDED

@@ -97,6 +97,26 @@ def test_upload_then_download_unchanged(vehicle):
             sent["command"], sent["frame"], sent["x"], sent["y"], sent["param2"])
 
 
+def test_a_download_gives_back_every_field_as_it_was_uploaded(vehicle):
+    """Regression: the vehicle used to send its own normal form back — a waypoint's unused yaw 0 as
+    NaN, frame GLOBAL_RELATIVE_ALT_INT (6) as 3, DO_CHANGE_SPEED with its own p1 and p3 — so a
+    client comparing what it sent with what it read back saw a different mission."""
+    emu, c = vehicle
+    lat, lon = int(36.8040 * 1e7), int(-121.8790 * 1e7)
+    sent = [
+        dict(seq=0, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=M.MAV_CMD_NAV_WAYPOINT, current=1,
+             autocontinue=1, param1=0, param2=7, param3=0, param4=0, x=lat, y=lon, z=0.0),
+        dict(seq=1, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT, command=M.MAV_CMD_DO_CHANGE_SPEED, current=0,
+             autocontinue=1, param1=0, param2=1.5, param3=0, param4=0, x=0, y=0, z=0.0),
+        dict(seq=2, frame=M.MAV_FRAME_GLOBAL, command=M.MAV_CMD_NAV_WAYPOINT, current=0,
+             autocontinue=1, param1=0, param2=0, param3=0, param4=0, x=lat + 5000, y=lon, z=-3.0),
+    ]
+    assert upload(c, sent).type == M.MAV_MISSION_ACCEPTED
+    fields = ("frame", "command", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z")
+    for it, back in zip(sent, download(c)):
+        assert tuple(getattr(back, f) for f in fields) == tuple(it[f] for f in fields)
+
+
 def test_opaque_id_is_sent_in_the_extension(vehicle):
     emu, c = vehicle
     ack = upload(c, LAWN)
@@ -254,6 +274,41 @@ def test_out_of_order_items_are_asked_for_again_then_refused(vehicle):
     ack = c.wait("MISSION_ACK", since=since)
     assert ack.type == M.MAV_MISSION_INVALID_SEQUENCE
     assert items_of(emu) == old
+
+
+def test_a_late_answer_to_a_repeated_request_does_not_refuse_the_upload(vehicle):
+    """A slow ground station answers the request for item 0 only after the vehicle has asked
+    again, and then answers both requests, as MAVProxy and MAVSDK do (one item per request). The
+    second copy of item 0 is ignored: the vehicle does not ask for item 1 twice, so the rest of the
+    transfer is not doubled, and a mission longer than MAX_RETRIES items is accepted."""
+    from bridge.mavlink.missions import ITEM_TIMEOUT_S, MAX_RETRIES
+
+    emu, c = vehicle
+    items = [wp(seq, 10.0 * seq + 10.0, 0.0) for seq in range(MAX_RETRIES + 5)]
+    since = len(c.received)
+    c.mav.mission_count_send(1, 1, len(items), 0)
+    first = c.wait("MISSION_REQUEST_INT", lambda m: m.seq == 0, since=since)
+    again = c.wait("MISSION_REQUEST_INT", lambda m: m is not first and m.seq == 0, since=since,
+                   timeout_s=ITEM_TIMEOUT_S + 0.5)
+    assert again is not None  # the vehicle asked again
+    answered = len(c.received)
+    send_item(c, items[0])
+    send_item(c, items[0])  # the answer to the repeated request
+    ack = None
+    for _ in range(3 * len(items)):
+        c.emu.step_until(lambda: any(m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK")
+                                     for m in c.received[answered:]), 5.0, c.poll)
+        new, answered = c.received[answered:], len(c.received)
+        ack = next((m for m in new if m.get_type() == "MISSION_ACK"), None)
+        if ack is not None:
+            break
+        for m in new:
+            if m.get_type() == "MISSION_REQUEST_INT":
+                send_item(c, items[m.seq])
+    assert ack is not None and ack.type == M.MAV_MISSION_ACCEPTED
+    asked = [m.seq for m in c.received[since:] if m.get_type() == "MISSION_REQUEST_INT"]
+    assert asked == [0] + list(range(len(items)))  # item 0 twice (the time-out), every other once
+    assert len(items_of(emu)) == len(items)
 
 
 def test_an_interrupted_upload_keeps_the_old_mission(vehicle):

@@ -170,3 +170,28 @@ def test_waypoints_in_latitude_longitude_and_local_agree():
     lat, lon = f.to_geodetic(120.0, -40.0)
     a = Waypoint(lat_deg=lat, lon_deg=lon).position(f)
     assert a == pytest.approx((120.0, -40.0), abs=1e-6)
+
+
+def test_box_loop_mission():
+    """The soak's mission: every waypoint reached, on each side within 1 m RMS once on the line
+    (the last side starts after a hold, from where the vehicle is), and it completes."""
+    run = run_mission(config.load(mission=MISSIONS / "box_loop.yaml"))
+    wps = waypoints(run)
+    assert run.finished and sorted(wps) == [0, 1, 3, 6] and all(w["reached"] for w in wps.values())
+    assert all(w["cross_track_error_rms_on_line_m"] <= 1.0 for w in wps.values()), wps
+    events = [e.text for e in run.sim.firmware.events]
+    assert "Speed 1.40 m/s" in events and "Speed 1.80 m/s" in events
+
+
+def test_a_speed_change_between_waypoints_keeps_the_line_and_the_wheel_over():
+    """Regression: a speed change between two waypoints used to make the next leg start from
+    where the vehicle was, and hid the next line from the wheel-over, so the turn overshot."""
+    items = [Waypoint(north_m=150, east_m=0), SpeedChange(1.5), Waypoint(north_m=150, east_m=150),
+             SpeedChange(1.8), Waypoint(north_m=0, east_m=150)]
+    sim = mission_sim(items)
+    sim.scheduler.run(until_s=400)
+    ex = sim.firmware.mission_executor
+    assert ex.finished
+    assert ex.paths[2].start == pytest.approx((150.0, 0.0)) and ex.paths[4].start == pytest.approx((150.0, 150.0))
+    c = sim.recorder.columns()
+    assert max(c["north_m"]) < 160.0  # wheel-over before the first corner: no overshoot past it

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-from autopilot.control.base import ControlOutput, HeadingController
+import numpy as np
+
+from autopilot.control.base import ControlOutput, HeadingController, design_model_from
+from autopilot.control.design import DesignError
 from autopilot.control.hosmc import Hosmc
 from autopilot.control.hosmc_paper import HosmcPaper
 from autopilot.control.smc_paper import SmcPaper
 from autopilot.params import CONTROLLERS, Params
+
+SCHEDULE_RATIOS = (1.0, 0.3, 1.7)  # the firmware's speed schedule clamps the ratio to [0.3, 1.7]
 
 REGISTRY: dict[str, type[HeadingController]] = {c.name: c for c in (SmcPaper, HosmcPaper, Hosmc)}
 assert set(REGISTRY) == set(CONTROLLERS.values())
@@ -17,4 +22,43 @@ def build(params: Params, dt: float, speed_ratio: float = 1.0) -> HeadingControl
     return REGISTRY[CONTROLLERS[params["CTL_TYPE"]]](params, dt, speed_ratio)
 
 
-__all__ = ["ControlOutput", "HeadingController", "REGISTRY", "build"]
+def design_problem(params: Params, dt: float) -> str | None:
+    """Why the controller CTL_TYPE selects cannot be designed from these parameters (say, a
+    design model whose rudder has no yaw authority), or the estimator would diverge with them
+    (`estimator_problem`); None if they work together.
+
+    Every parameter is within its own range, but some combinations have no design; the firmware
+    retunes at its next tick, so such a combination must be refused before it is stored. The
+    design is tried at the design speed and at both ends of the speed schedule (DM_SCHEDULE
+    rescales the model to 0.3–1.7 times DM_SPEED), so that no speed can make a retune fail.
+    """
+    try:
+        for ratio in SCHEDULE_RATIOS:
+            build(params, dt, ratio)
+    except DesignError as e:
+        return str(e)
+    return estimator_problem(params, dt)
+
+
+def estimator_problem(params: Params, dt: float) -> str | None:
+    """Why the estimator would diverge with these parameters, or None.
+
+    Each tick the estimator predicts (v, r, ψ) with the design model (one Euler step) and moves
+    the prediction EST_GAIN of the way to the measurement, so an error grows by (1 − g)(I + dt·A)
+    per tick: with g < 1 an unstable design model, or a stable one too fast for the loop period,
+    makes the estimate run away from the vehicle (to infinity, then NaN) whatever it measures.
+    """
+    g = params["EST_GAIN"]
+    if g >= 1.0:
+        return None
+    m = design_model_from(params)
+    eig = np.linalg.eigvals(np.array([[m.a11, m.a12], [m.a21, m.a22]]))
+    for ratio in SCHEDULE_RATIOS if params["DM_SCHEDULE"] else (1.0,):
+        growth = (1.0 - g) * max(abs(1.0 + dt * ratio * lam) for lam in eig)
+        if growth >= 1.0:
+            return (f"with EST_GAIN {g:g} the estimator diverges on this design model (an error grows "
+                    f"{growth:.3f}x per tick at {ratio:g}x DM_SPEED); raise EST_GAIN or use a stable model")
+    return None
+
+
+__all__ = ["ControlOutput", "HeadingController", "REGISTRY", "build", "design_problem", "estimator_problem"]

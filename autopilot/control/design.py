@@ -97,7 +97,8 @@ class HosmcGains:
 def _hB(A: np.ndarray, B: np.ndarray, h: np.ndarray) -> float:
     hb = float(h @ B)
     if abs(hb) < 1e-12:
-        raise DesignError(f"sliding surface h = {tuple(h)} gives hᵀB = 0: the rudder cannot move s")
+        raise DesignError(f"sliding surface h = {tuple(round(float(x), 6) for x in h)} gives hᵀB = 0: "
+                          "the rudder cannot move s")
     return hb
 
 

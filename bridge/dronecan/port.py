@@ -5,7 +5,7 @@ The firmware's CAN port and the plant board's share this class. `send` serialise
 the bus stamped with simulated time; `receive` drains the bus, reassembles transfers per source,
 decodes them and returns `Received` messages. Nothing that arrives — a corrupted frame, an
 unknown data type, a foreign node, a flood — raises or stops the caller: it is dropped and
-counted in `counters`.
+counted in `counters` (the port's) or `reassembler.counters` (the transport's).
 
 Lockstep across a bus that does not deliver synchronously (another process, a real interface):
 `receive(until=...)` keeps reading, waiting up to `wait_s` of wall time inside python-can's
@@ -104,6 +104,7 @@ class PortCounters:
     messages_received: int = 0
     decode_errors: int = 0
     bus_errors: int = 0  # error frames, remote frames, standard IDs, or a failing bus
+    unknown_sources: int = 0  # whole transfers from a node this port does not listen to (dropped)
     send_errors: int = 0
     backlog_deferred: int = 0  # receive calls that stopped at the per-call frame cap
 
@@ -122,11 +123,15 @@ class CanPort:
         log: Callable[[can.Message], None] | None = None,
         log_received: bool = True,
         channel: str | None = None,
+        known_sources: set[int] | frozenset[int] | None = None,
     ) -> None:
         self.bus = bus
         self._drain = getattr(bus, "drain", None)  # LoopbackBus: read everything at once
         self.channel = channel  # written on transmitted frames (and so into logs)
         self.node_id = node_id
+        # the nodes this port listens to (None: every node); a transfer from any other is dropped
+        # before it is decoded, and counted in `unknown_sources`
+        self.known_sources = None if known_sources is None else frozenset(known_sources)
         self.now_s = 0.0  # simulated time stamped on sent frames; the owner keeps it current
         self._accept = {BY_TYPE[t].dtid for t in accept}
         self.reassembler = Reassembler(SIGNATURES, accepted_dtids=self._accept)
@@ -180,6 +185,8 @@ class CanPort:
         log = self._log if self._log_rx else None
         n = 0
         bad = 0
+        foreign = 0
+        known = self.known_sources
         drain = self._drain
         while n < budget:
             if drain is not None and not waiting:
@@ -205,6 +212,9 @@ class CanPort:
                 transfer = feed(frame.arbitration_id, frame.data, frame.timestamp)
                 if transfer is None:
                     continue
+                if known is not None and transfer.source_node_id not in known:
+                    foreign += 1
+                    continue
                 try:
                     msg = decoders[transfer.dtid](transfer.payload)
                 except DecodeError:
@@ -218,6 +228,7 @@ class CanPort:
         c.frames_received += n
         c.messages_received += len(out)
         c.bus_errors += bad
+        c.unknown_sources += foreign
         if n >= budget:
             c.backlog_deferred += 1
         if waiting:

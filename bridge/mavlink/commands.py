@@ -38,6 +38,10 @@ FORCE_DISARM_CODES = (21196, 2989)  # MAVLink's, and the one MAVProxy/QGC send f
 STANDARD_MODES = {M.MAV_STANDARD_MODE_MISSION: ModeId.AUTO}
 
 
+# PX4 custom (main mode, sub mode) → ours: AUTO/MISSION runs the mission, AUTO/LOITER holds heading
+PX4_MODES = {(4.0, 4.0): ModeId.AUTO, (4.0, 3.0): ModeId.HEADING_HOLD}
+
+
 class Params7(NamedTuple):
     p1: float
     p2: float
@@ -61,6 +65,7 @@ class CommandService:
         self.v = vehicle
         self.fw = vehicle.fw
         self._history: dict[tuple, int] = {}  # (src sys, src comp, command, params) -> result
+        self.refused = 0  # COMMAND_ACKs sent with any result but ACCEPTED (retransmissions too)
         self.table: dict[int, Callable[[Channel, Params7, object], Outcome]] = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             M.MAV_CMD_DO_SET_MODE: self._set_mode,
@@ -110,6 +115,8 @@ class CommandService:
             self.v.send(ch, reply)
 
     def _ack(self, ch: Channel, msg, command: int, result: int) -> None:
+        if result != ACCEPTED:
+            self.refused += 1
         self.v.send(ch, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                       msg.get_srcComponent()))
 
@@ -134,6 +141,14 @@ class CommandService:
         # only bit 0 (custom mode) of param1 matters: MAVSDK also sets the armed bit, which must not arm
         if not (math.isfinite(p.p1) and int(p.p1) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             return Outcome(DENIED, "only custom modes (param1 bit 0) are supported; param2 is the mode")
+        if math.isfinite(p.p3) and p.p3 != 0:
+            # a custom sub mode: PX4's (main, sub) encoding, which MAVSDK uses for a generic
+            # autopilot (ArduSub's table, ours, has no sub modes; MAVProxy sends 0)
+            mode = PX4_MODES.get((p.p2, p.p3))
+            if mode is None:
+                return Outcome(DENIED, f"PX4 mode (main {p.p2!r}, sub {p.p3!r}) has no counterpart here; "
+                                       "AUTO/MISSION (4, 4) and AUTO/LOITER (4, 3) do")
+            return self._mode(mode)
         if not math.isfinite(p.p2) or int(p.p2) != p.p2 or int(p.p2) not in set(int(m) for m in MODES):
             names = ", ".join(f"{m.name} {int(m)}" for m in sorted(MODES, key=int) if MODES[m].user_selectable)
             return Outcome(DENIED, f"custom mode {p.p2!r} does not exist; modes: {names}")
@@ -238,12 +253,15 @@ class CommandService:
                 values = store.load()
             except ParamFileError as e:
                 return Outcome(FAILED, str(e))
-            for name, value in values.items():
-                params.set(name, value, allow_readonly=True)
+            from autopilot.params import ParamError
+
+            try:
+                params.update(values, allow_readonly=True)  # all or none
+            except ParamError as e:
+                return Outcome(FAILED, f"{store.path.name}: {e}")
             self.v.statustext("info", f"Loaded {len(values)} parameters from {store.path.name}")
             return Outcome(ACCEPTED)
-        for d in params.table:
-            params.set(d.name, d.default, allow_readonly=True)
+        params.update({d.name: d.default for d in params.table}, allow_readonly=True)  # the defaults always design
         store.forget()
         ok = store.save()
         self.v.statustext("notice", "Parameters reset to defaults")

@@ -13,6 +13,8 @@ what does not fit, and the drop is counted.
 from __future__ import annotations
 
 import errno
+import hashlib
+import hmac
 import socket
 from dataclasses import dataclass
 from typing import Callable
@@ -34,6 +36,23 @@ class LinkCounters:
     write_drops: int = 0  # writes lost to a full buffer or a dead peer
 
 
+class _MAVLink(mavlink.MAVLink):
+    """pymavlink's parser, with the signature checked before a signing stream's timestamp moves.
+
+    pymavlink 2.4.50's `check_signature` records the packet's timestamp for its stream (link ID,
+    system, component) *before* it verifies the signature, so one forged packet with a far-future
+    timestamp, sent as a ground station's stream, makes the vehicle refuse every genuine packet of
+    that stream afterwards as a replay. Here a packet whose signature is wrong never reaches that
+    bookkeeping; a genuine one goes through pymavlink's own checks (timestamps, replays) unchanged.
+    """
+
+    def check_signature(self, msgbuf, srcSystem: int, srcComponent: int) -> bool:
+        digest = hashlib.sha256(self.signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        return super().check_signature(msgbuf, srcSystem, srcComponent)
+
+
 class Channel:
     """One peer conversation: parse its bytes, write ours."""
 
@@ -41,7 +60,7 @@ class Channel:
         self.link = link
         self.name = name
         self._write = write
-        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
+        self.mav = _MAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.closed = False
 

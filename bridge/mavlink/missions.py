@@ -6,7 +6,9 @@ Upload:   MISSION_COUNT → MISSION_REQUEST_INT for each item in order → the f
           MAV_MISSION_RESULT and a STATUSTEXT naming it. The new mission replaces the old one as a
           whole only when the last item has arrived: an interrupted or refused upload leaves the
           old mission as it was. A request not answered within ITEM_TIMEOUT_S (simulated) is sent
-          again, MAX_RETRIES times, then the upload is cancelled.
+          again, MAX_RETRIES times, then the upload is cancelled. An item already received (a
+          late answer to a repeated request) is ignored; one from further on is asked for again,
+          and refused after MAX_RETRIES such items.
 Download: MISSION_REQUEST_LIST → MISSION_COUNT → an item for each MISSION_REQUEST_INT (a legacy
           MISSION_REQUEST is answered as if it were one). Nobody waits for the ground station's
           final ACK (MAVProxy never sends it).
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from autopilot.mission import Mission
 from bridge.mavlink.dialect import mavlink as M
@@ -52,13 +54,24 @@ def raw_from_message(msg) -> RawItem:
                    msg.autocontinue)
 
 
+def _int32(x: float) -> int:
+    """A scaled position for MISSION_ITEM_INT's int32 x, y: 0 if not finite, else saturated (an
+    item may carry what its command ignores, as it was uploaded, and must still go out)."""
+    if not math.isfinite(x):
+        return 0
+    return max(-2**31, min(2**31 - 1, int(round(x))))
+
+
+def _real32(x: float) -> float:
+    return x if not math.isfinite(x) or abs(x) <= 3.4028234663852886e38 else math.copysign(3.4028234663852886e38, x)
+
+
 def item_message(raw: RawItem, seq: int, current: int, target: tuple[int, int], mission_type: int):
     s = _scale(raw.frame)
-    x = int(round(raw.x * s)) if math.isfinite(raw.x) else 0
-    y = int(round(raw.y * s)) if math.isfinite(raw.y) else 0
     return M.MAVLink_mission_item_int_message(target[0], target[1], seq, raw.frame, raw.command, current,
-                                              raw.autocontinue, raw.p1, raw.p2, raw.p3, raw.p4, x, y, raw.z,
-                                              mission_type)
+                                              raw.autocontinue & 0xFF, _real32(raw.p1), _real32(raw.p2),
+                                              _real32(raw.p3), _real32(raw.p4), _int32(raw.x * s), _int32(raw.y * s),
+                                              _real32(raw.z), mission_type)
 
 
 @dataclass
@@ -71,12 +84,14 @@ class Upload:
     asked_s: float
     retries: int = 0
     strikes: int = 0  # items that came out of order
+    raws: list = field(default_factory=list)  # the items as they came, for the download
 
 
 class MissionService:
     def __init__(self, vehicle, store=None) -> None:
         self.v = vehicle
         self.fw = vehicle.fw
+        self._uploaded: tuple[int, tuple[RawItem, ...]] | None = None  # (mission_id, items as uploaded)
         self.store = store
         self.upload: Upload | None = None
         self._last_index: int | None = None
@@ -101,6 +116,8 @@ class MissionService:
         return ex.mission if ex is not None else Mission()
 
     def ack(self, ch: Channel, peer: tuple[int, int], result: int, mission_type: int) -> None:
+        if result != M.MAV_MISSION_ACCEPTED:
+            self.refused += 1  # every refusal is answered with a MISSION_ACK, and counted here
         msg = M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
         self.v.send(ch, msg, struct.pack("<I", self.mission.mission_id if mission_type == MISSION else 0))
 
@@ -131,7 +148,6 @@ class MissionService:
         up.asked_s = self.v.now_s
 
     def _abort(self, up: Upload, result: int, why: str) -> None:
-        self.refused += 1
         self.upload = None
         self.ack(up.channel, up.peer, result, up.mission_type)
         self.v.statustext("warning", f"Mission upload refused: {why}; the previous mission is kept")
@@ -163,6 +179,12 @@ class MissionService:
         if up is None or up.peer != peer or msg.mission_type != up.mission_type:
             return  # not part of an upload we are running (a late duplicate)
         expected = len(up.items)
+        if msg.seq < expected:
+            # an item we already have: a slow client answering a request we repeated. MAVProxy
+            # and MAVSDK answer every request, so a strike and a new request here would double
+            # every later request and refuse the upload a few items on; the request for
+            # `expected` is out already (and repeated on its time-out).
+            return
         if msg.seq != expected:
             up.strikes += 1
             if up.strikes > MAX_RETRIES:
@@ -176,16 +198,18 @@ class MissionService:
             self._abort(up, e.result, f"item {msg.seq}: {e}")
             return
         up.items.append(item)
+        up.raws.append(raw_from_message(msg))
         up.retries = 0
         if len(up.items) == up.count:
             self.upload = None
-            self._commit(ch, peer, up.items, now_s)
+            self._commit(ch, peer, up.items, now_s, up.raws)
         else:
             self._request(up)
 
-    def _commit(self, ch: Channel, peer: tuple[int, int], items: list, now_s: float) -> None:
+    def _commit(self, ch: Channel, peer: tuple[int, int], items: list, now_s: float, raws: list | None = None) -> None:
         mission = Mission(tuple(items))
         self.fw.load_mission(mission, now_s)
+        self._uploaded = (mission.mission_id, tuple(raws)) if raws else None
         self.ack(ch, peer, M.MAV_MISSION_ACCEPTED, MISSION)
         if self.store is not None and not self.store.save(mission):
             self.v.statustext("error", f"Mission not stored: {self.store.error}")
@@ -196,12 +220,13 @@ class MissionService:
         up = self.upload
         if up is not None and now_s - up.asked_s >= ITEM_TIMEOUT_S - 1e-9:
             if up.channel.closed or up.retries >= MAX_RETRIES:
-                self.refused += 1
                 self.upload = None
                 self.v.statustext("warning", f"Mission upload timed out at item {len(up.items)} of {up.count}; "
                                              "the previous mission is kept")
                 if not up.channel.closed:
                     self.ack(up.channel, up.peer, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+                else:
+                    self.refused += 1  # nobody left to ACK
             else:
                 up.retries += 1
                 self._request(up)
@@ -226,12 +251,21 @@ class MissionService:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if self.upload is not None and self.upload.peer == peer:
             return  # during our own upload a request means nothing
-        items = mission_items(self.mission) if msg.mission_type == MISSION else []
+        items = self.download_items() if msg.mission_type == MISSION else []
         if not 0 <= msg.seq < len(items):
             self.ack(ch, peer, M.MAV_MISSION_INVALID_SEQUENCE, msg.mission_type)
             return
         current = 1 if self.fw.mission_executor is not None and self.fw.mission_executor.index == msg.seq else 0
         self.v.send(ch, item_message(items[msg.seq], msg.seq, current, peer, msg.mission_type))
+
+    def download_items(self) -> list[RawItem] | tuple[RawItem, ...]:
+        """The mission's items as a client downloads them: as they were uploaded, if the mission is
+        the one uploaded (a waypoint's unused yaw 0 stays 0, a frame stays the frame it came in),
+        else in the model's own form (a mission from a file or YAML)."""
+        up = self._uploaded
+        if up is not None and up[0] == self.mission.mission_id and len(up[1]) == len(self.mission.items):
+            return up[1]
+        return mission_items(self.mission)
 
     def _on_clear_all(self, ch: Channel, msg, now_s: float) -> None:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -250,5 +284,6 @@ class MissionService:
     def _on_set_current(self, ch: Channel, msg, now_s: float) -> None:
         why = self.set_current(msg.seq)
         if why:
+            self.refused += 1
             self.v.statustext("warning", f"MISSION_SET_CURRENT {msg.seq} refused: {why}")
         self.transmit(now_s)

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import math
 import struct
 
 from autopilot.params import ParamError
@@ -33,6 +34,26 @@ def encode(value: float | int, integer: bool) -> tuple[float, int]:
     if integer:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0], MAV_PARAM_TYPE_INT32
     return float(value), MAV_PARAM_TYPE_REAL32
+
+
+def f32(x: float) -> float:
+    """The float32 nearest to x (what a REAL32 field carries); ±inf beyond float32's range."""
+    try:
+        return struct.unpack("<f", struct.pack("<f", x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
+def meant(value: float, p, current: float) -> float:
+    """The value a ground station means by a REAL32 `value` for parameter `p`: a float32 cannot
+    carry most decimals, so the float32 nearest to the current value, the minimum or the maximum
+    stands for that value. (EST_GAIN's minimum 0.01 arrives as 0.0099999998, below it; a ground
+    station that writes back what it read would otherwise be refused or change the value.)"""
+    if math.isfinite(value):
+        for exact in (current, p.min, p.max):
+            if value == f32(exact):
+                return exact
+    return value
 
 
 def decode(param_value: float, param_type: int) -> float | int:
@@ -100,6 +121,8 @@ class ParamService:
             number = decode(msg.param_value, msg.param_type)
             if msg.param_type != M.MAV_PARAM_TYPE_REAL32 and not p.integer:
                 raise ValueError(f"{name} is REAL32 (9); got param_type {msg.param_type}")
+            if not p.integer:
+                number = meant(number, p, self.params[name])
             self.params.set(name, number)
         except (ParamError, ValueError) as e:
             self.refused += 1

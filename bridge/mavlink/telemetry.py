@@ -29,14 +29,43 @@ CONTROL_BITS = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_
 # assumes a healthy fence at start and announces "fence breach" when the health bit is clear.
 NO_FENCE_HEALTHY = M.MAV_SYS_STATUS_GEOFENCE
 
+INT32_MAX = 2**31 - 1
 MSG_IDS = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for _, name, _ in STREAMS}
 PARAM_OF = {MSG_IDS[name]: param for param, name, _ in STREAMS}
 DEFAULT_HZ = {MSG_IDS[name]: hz for _, name, hz in STREAMS}
 
 
 def cdeg(rad: float) -> int:
-    """Heading in centidegrees, 0..35999 (GLOBAL_POSITION_INT.hdg)."""
+    """Heading in centidegrees, 0..35999 (GLOBAL_POSITION_INT.hdg); 65535 (unknown) if not finite."""
+    if not math.isfinite(rad):
+        return 65535
     return int(round(math.degrees(rad) * 100.0)) % 36000
+
+
+F32_MAX = 3.4028234663852886e38
+
+
+def sat(x: float, lo: int, hi: int, unknown: int = 0) -> int:
+    """x rounded into an integer field of range [lo, hi]: saturated, and `unknown` for NaN. The
+    estimate is the firmware's, and a field that cannot carry a value must not stop the link."""
+    if x != x:
+        return unknown
+    if x >= hi:
+        return hi
+    if x <= lo:
+        return lo
+    return int(round(x))
+
+
+def real32(x: float) -> float:
+    """x for a float field: beyond float32's range, ±its largest (struct refuses those); NaN and
+    ±inf as they are."""
+    if -F32_MAX <= x <= F32_MAX or not math.isfinite(x):
+        return x
+    return math.copysign(F32_MAX, x)
+
+
+INT16, INT32 = (-2**15, 2**15 - 1), (-2**31, 2**31 - 1)
 
 
 class Telemetry:
@@ -72,7 +101,7 @@ class Telemetry:
         if not math.isfinite(msg_id) or int(msg_id) not in PARAM_OF:
             return None
         hz = self.rate_hz(int(msg_id))
-        return -1 if hz == 0 else int(round(1e6 / hz))
+        return -1 if hz == 0 else min(INT32_MAX, int(round(1e6 / hz)))  # a rate of 1e-6 Hz: int32's largest
 
     def set_interval(self, msg_id: float, interval_us: float) -> str | None:
         """SET_MESSAGE_INTERVAL; None if taken, else why not."""
@@ -149,47 +178,51 @@ class Telemetry:
         e = self._est()
         if e is None:
             return 0.0, 0.0
-        c, s = math.cos(e.psi), math.sin(e.psi)
+        psi = e.psi if math.isfinite(e.psi) else math.nan  # cos(inf) raises; NaN passes through
+        c, s = math.cos(psi), math.sin(psi)
         return e.u * c - e.v * s, e.u * s + e.v * c
 
     def attitude(self):
         e = self._est()
         psi, r = (e.psi, e.r) if e else (0.0, 0.0)
-        return M.MAVLink_attitude_message(self._ms(), 0.0, 0.0, psi, 0.0, 0.0, r)
+        return M.MAVLink_attitude_message(self._ms(), 0.0, 0.0, real32(psi), 0.0, 0.0, real32(r))
 
     def attitude_quaternion(self):
         e = self._est()
         psi, r = (e.psi, e.r) if e else (0.0, 0.0)
+        psi = psi if math.isfinite(psi) else math.nan
         return M.MAVLink_attitude_quaternion_message(self._ms(), math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2),
-                                                     0.0, 0.0, r, [0.0, 0.0, 0.0, 0.0])
+                                                     0.0, 0.0, real32(r), [0.0, 0.0, 0.0, 0.0])
 
     def _lat_lon(self) -> tuple[int, int]:
         e = self._est()
         north, east = (e.north_m, e.east_m) if e else (0.0, 0.0)
         lat, lon = self.v.frame.to_geodetic(north, east)
-        return int(round(lat * 1e7)), int(round(lon * 1e7))
+        return sat(lat * 1e7, *INT32), sat(lon * 1e7, *INT32)
 
     def global_position_int(self):
         e = self._est()
         lat, lon = self._lat_lon()
         vn, ve = self._ground_velocity_ned()
         hdg = cdeg(e.psi) if e and e.valid else 65535
-        return M.MAVLink_global_position_int_message(self._ms(), lat, lon, 0, 0, int(round(vn * 100)),
-                                                     int(round(ve * 100)), 0, hdg)
+        return M.MAVLink_global_position_int_message(self._ms(), lat, lon, 0, 0, sat(vn * 100, *INT16),
+                                                     sat(ve * 100, *INT16), 0, hdg)
 
     def local_position_ned(self):
         e = self._est()
         vn, ve = self._ground_velocity_ned()
         north, east = (e.north_m, e.east_m) if e else (0.0, 0.0)
-        return M.MAVLink_local_position_ned_message(self._ms(), north, east, 0.0, vn, ve, 0.0)
+        return M.MAVLink_local_position_ned_message(self._ms(), real32(north), real32(east), 0.0, real32(vn),
+                                                    real32(ve), 0.0)
 
     def vfr_hud(self):
         e = self._est()
         vn, ve = self._ground_velocity_ned()
-        heading = int(round(math.degrees(e.psi))) % 360 if e else 0
+        heading = sat(math.degrees(e.psi), -720, 720) % 360 if e else 0
         throttle = int(round(100.0 * abs(self.fw.status.prop_cmd_radps) / self.params["ESC_MAX_RADS"]))
         speed = e.u if e else 0.0
-        return M.MAVLink_vfr_hud_message(speed, math.hypot(vn, ve), heading, min(100, throttle), 0.0, 0.0)
+        return M.MAVLink_vfr_hud_message(real32(speed), real32(math.hypot(vn, ve)), heading, min(100, throttle),
+                                         0.0, 0.0)
 
     def sys_status(self):
         fw = self.fw
@@ -200,9 +233,17 @@ class Telemetry:
             if node.ok:
                 health |= NODE_SENSOR_BITS[role]
         enabled = present if fw.armed else present & ~CONTROL_BITS
+        if self.v.logging_ok is not None:  # logs were asked for: present, enabled, healthy while they write
+            present |= M.MAV_SYS_STATUS_LOGGING
+            enabled |= M.MAV_SYS_STATUS_LOGGING
+            if self.v.logging_ok():
+                health |= M.MAV_SYS_STATUS_LOGGING
         stats = self.v.counters
+        # errors_comm: bad MAVLink data; errors_count1: every MAVLink input dropped or refused;
+        # errors_count2: CAN frames and transfers the firmware's port dropped (each 65535 at most)
         return M.MAVLink_sys_status_message(present, enabled, health, self.load_permille(), 48000, -1, -1,
-                                            0, min(65535, stats.bad_data), 0, 0, 0, 0)
+                                            0, min(65535, stats.bad_data), min(65535, self.v.mavlink_refusals()),
+                                            min(65535, self.v.can_refusals()), 0, 0)
 
     def load_permille(self) -> int:
         """Share of the loop period spent running tasks (MAVLink `load`, 0–1000)."""
@@ -212,7 +253,7 @@ class Telemetry:
     def servo_output_raw(self):
         st = self.fw.status
         lim = self.fw.controller.rudder_limit_rad
-        rudder = 1500 + int(round(500 * max(-1.0, min(1.0, st.rudder_cmd_rad / lim))))
+        rudder = 1500 + sat(500 * st.rudder_cmd_rad / lim, -500, 500)
         esc = 1500 + int(round(500 * st.prop_cmd_radps / self.params["ESC_MAX_RADS"]))
         return M.MAVLink_servo_output_raw_message(int(round(self.v.now_s * 1e6)) & 0xFFFFFFFF, 0, rudder, 0, esc,
                                                   0, 0, 0, 0, 0)
@@ -221,7 +262,7 @@ class Telemetry:
         st = self.fw.status
         e = self._est()
         sp = st.setpoint_rad if st.setpoint_rad is not None else (e.psi if e else 0.0)
-        bearing = int(round(math.degrees(sp))) % 360
+        bearing = sat(math.degrees(sp), -720, 720) % 360
         return M.MAVLink_nav_controller_output_message(0.0, 0.0, bearing, bearing, 0, 0.0, 0.0, 0.0)
 
     def named_value_floats(self) -> list:
@@ -232,10 +273,10 @@ class Telemetry:
             err = math.degrees((e.psi - st.setpoint_rad + math.pi) % (2 * math.pi) - math.pi)
         ms = self._ms()
         return [
-            M.MAVLink_named_value_float_message(ms, b"s", st.s),
-            M.MAVLink_named_value_float_message(ms, b"s_c", st.s_c),
-            M.MAVLink_named_value_float_message(ms, b"rudder_deg", math.degrees(st.rudder_cmd_rad)),
-            M.MAVLink_named_value_float_message(ms, b"hdg_err", err),
+            M.MAVLink_named_value_float_message(ms, b"s", real32(st.s)),
+            M.MAVLink_named_value_float_message(ms, b"s_c", real32(st.s_c)),
+            M.MAVLink_named_value_float_message(ms, b"rudder_deg", real32(math.degrees(st.rudder_cmd_rad))),
+            M.MAVLink_named_value_float_message(ms, b"hdg_err", real32(err)),
         ]
 
     def system_time(self):

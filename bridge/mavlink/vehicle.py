@@ -61,13 +61,29 @@ class MavCounters:
         return asdict(self)
 
 
+ASCII = {"°": " deg", "≥": ">=", "≤": "<=", "±": "+/-", "×": "x", "→": "->", "—": "-", "–": "-", "Δ": "delta"}
+
+
+def ascii_text(text: str) -> str:
+    """STATUSTEXT's char[] is read as ASCII by pymavlink and MAVProxy (anything else shows as
+    replacement characters): the firmware's messages, in ASCII."""
+    if text.isascii():
+        return text
+    for k, v in ASCII.items():
+        text = text.replace(k, v)
+    return text.encode("ascii", "replace").decode("ascii")
+
+
 class TLog:
     """A .tlog: each packet as an 8-byte big-endian µs timestamp and its raw bytes (mavlogdump.py)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._f = open(self.path, "wb")
         self.failed: str | None = None
+        try:
+            self._f = open(self.path, "wb")
+        except OSError as e:  # a read-only directory: keep flying, without the log, and say so
+            self.failed = f"cannot open: {e.strerror or e}"
 
     def write(self, unix_us: int, data: bytes) -> None:
         if self.failed:
@@ -78,6 +94,8 @@ class TLog:
             self.failed = str(e)
 
     def close(self) -> None:
+        if not hasattr(self, "_f"):
+            return
         try:
             self._f.close()
         except OSError as e:
@@ -130,6 +148,7 @@ class MavlinkVehicle:
         self._last_mode: tuple[ModeId, bool] | None = None
         self.now_s = 0.0
         self.load_source: Callable[[], float] | None = None  # the loop's busy fraction, from its owner
+        self.logging_ok: Callable[[], bool] | None = None  # None: no logs; else whether they still write
         self._handlers: dict[str, Callable[[Channel, object, float], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "TIMESYNC": self._on_timesync,
@@ -288,7 +307,7 @@ class MavlinkVehicle:
 
     # ---- output -----------------------------------------------------------------------------
     def statustext(self, severity: str, text: str) -> None:
-        data = text.encode("utf-8", "replace")
+        data = ascii_text(text).encode("ascii")
         sev = SEVERITY.get(severity, 6)
         if len(data) <= STATUSTEXT_CHUNK:
             self.broadcast(M.MAVLink_statustext_message(sev, data, 0, 0))
@@ -338,10 +357,10 @@ class MavlinkVehicle:
         if tick % self.fw.rate_hz == 0:
             self.broadcast(self.heartbeat_message())
         events = self.fw.events
-        while self._event_cursor < len(events):
-            ev = events[self._event_cursor]
-            self._event_cursor += 1
-            self.statustext(ev.severity, ev.text)
+        if self._event_cursor < events.total:
+            for ev in events.since(self._event_cursor):
+                self.statustext(ev.severity, ev.text)
+            self._event_cursor = events.total
         state = (self.fw.mode, self.fw.armed)
         if state != self._last_mode:
             if self._last_mode is not None and state[0] != self._last_mode[0]:
@@ -356,9 +375,38 @@ class MavlinkVehicle:
             "links": [{"url": link.url, "address": link.address, "peers": len(link.channels),
                        **asdict(link.counters)} for link in self.links],
             **self.counters.as_dict(),
+            "refused": self.refused(),
+            "can": self.can_counters(),
             "signing": self.key is not None,
             "tlog": None if self.tlog is None else {"path": str(self.tlog.path), "failed": self.tlog.failed},
         }
+
+    def refused(self) -> dict[str, int]:
+        """Requests the services answered with a refusal (each also says why, in a STATUSTEXT)."""
+        return {"params": self.params.refused, "commands": self.commands.refused,
+                "setpoints": self.setpoints.refused, "missions": self.missions.refused}
+
+    def mavlink_refusals(self) -> int:
+        """Everything that came in and was dropped or refused (SYS_STATUS errors_count1)."""
+        c = self.counters
+        return (c.bad_data + c.unknown_ids + c.not_for_us + c.signature_rejected + c.handler_errors
+                + sum(self.refused().values()))
+
+    def can_counters(self) -> dict[str, int] | None:
+        """What the firmware's CAN port dropped, by reason (None on the memory bus)."""
+        port = self.fw.port
+        counters = getattr(port, "counters", None)
+        if counters is None:
+            return None
+        return {**counters.as_dict(), **port.reassembler.counters.as_dict()}
+
+    def can_refusals(self) -> int:
+        """Frames and transfers the firmware's CAN port dropped (SYS_STATUS errors_count2)."""
+        c = self.can_counters()
+        if c is None:
+            return 0
+        kept = ("frames_sent", "frames_received", "messages_received", "send_errors", "backlog_deferred")
+        return sum(v for k, v in c.items() if k not in kept)
 
 
 def finite(*xs: float) -> bool:
