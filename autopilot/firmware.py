@@ -160,7 +160,8 @@ class Firmware:
     # ---- the task table ------------------------------------------------------------------
     def tasks(self) -> list[Task]:
         return [
-            Task("control", self.rate_hz, self._control),
+            # half the period: the other half is the bus, MAVLink and, in this process, the plant
+            Task("control", self.rate_hz, self._control, budget_s=0.5 * self.dt),
             Task("node_status", 1, self._node_status),
         ]
 
@@ -411,7 +412,8 @@ class Firmware:
         if not self.armed or not est.valid:
             self._needs_reset = True
         elif node_failsafe:
-            rudder = self._last_output.rudder_rad if self.params["FS_NODE_ACTION"] == 1 else 0.0
+            # hold: the last command, within the travel as it is now (RUD_LIMIT_DEG may have dropped)
+            rudder = self.controller.clamp_rudder(self._last_output.rudder_rad) if self.params["FS_NODE_ACTION"] == 1 else 0.0
             self._needs_reset = True
         else:
             demand: Demand = MODES[self.mode].run(self, est, now_s)

@@ -189,8 +189,9 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("FS_MISSED", 3, "", 1, 100, "failsafe.missed_periods",
        "a data stream (servo Status, navigation, ESC Status) is lost after this many missed periods",
        integer=True),
-    _p("FS_NODE_TIMEOUT", 3.0, "s", 0.1, 60, "failsafe.node_timeout_s",
-       "a node whose NodeStatus is silent this long is lost (DroneCAN OFFLINE_TIMEOUT_MS is 3 s)"),
+    _p("FS_NODE_TIMEOUT", 3.0, "s", 1.5, 60, "failsafe.node_timeout_s",
+       "a node whose NodeStatus is silent this long is lost (DroneCAN OFFLINE_TIMEOUT_MS is 3 s; "
+       "NodeStatus comes at 1 Hz, so less than 1.5 s would lose healthy nodes)"),
     _p("FS_NODE_ACTION", 0, "", 0, 1, "failsafe.node_loss_action",
        "rudder on a lost or failed node: neutral, or hold the last command",
        integer=True, choices=NODE_LOSS_ACTIONS),

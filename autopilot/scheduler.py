@@ -32,7 +32,7 @@ class Task:
     name: str
     rate_hz: float
     run: Callable[[float], None]  # called with the simulated time in seconds
-    budget_s: float | None = None  # execution-time budget; exceeding it counts an overrun
+    budget_s: float | None = None  # execution-time budget (simulated s; wall s × speedup); over it, an overrun
 
 
 class Histogram:
@@ -247,6 +247,10 @@ class Scheduler:
     def time_us(self) -> int:
         return self.tick * 1_000_000 // self.base_rate_hz
 
+    def table(self) -> list[tuple[Task, TaskStats]]:
+        """The tasks in table order, each with its timing statistics."""
+        return [(t, st) for t, _, st in self._table]
+
     def stats(self) -> dict:
         return {t.name: s.as_dict() for t, _, s in self._table}
 
@@ -289,8 +293,8 @@ class Scheduler:
             elapsed = t1 - t0
             st.runs += 1
             st.exec_time.record(elapsed)
-            if task.budget_s is not None and elapsed > task.budget_s:
-                st.overruns += 1
+            if task.budget_s is not None and self.clock.paced and elapsed > task.budget_s / self.clock.speedup:
+                st.overruns += 1  # of its budget in paced time; in lockstep a slow task delays nothing
             if self.clock.paced:
                 if st._last_start is not None:
                     nominal = divisor * self.period_s / self.clock.speedup

@@ -114,6 +114,9 @@ class Emulator:
         self.sim.scheduler.insert_before("control", mav_in)
         self.sim.scheduler.insert_after("log", mav_out)
         self.sim.scheduler.add(Task("log_watch", 1, self._watch_logs))
+        self.sim.scheduler.add(Task("loop_watch", 1, self._watch_loop))
+        self._loop_seen = (0, 0)  # (overruns, late ticks) already reported
+        self._loop_said_s = -1e9
         if start_mission:
             self.sim.start_mission()
         self._closed = False
@@ -127,6 +130,29 @@ class Emulator:
             if path not in self._log_reported:
                 self._log_reported.add(path)
                 self.firmware.event(now_s, "error", f"Logging stopped: {path}: {reason}")
+
+    LOOP_REPORT_EVERY_S = 10.0
+
+    def _watch_loop(self, now_s: float) -> None:
+        """Tell the ground station when the loop misses real time: tasks over their budget, ticks
+        that started more than a period late (the loop re-anchors rather than bursting). At most
+        one message every LOOP_REPORT_EVERY_S, counting what happened since the last."""
+        sched = self.sim.scheduler
+        late = sched.late_ticks
+        over = sched.overruns - late
+        seen_over, seen_late = self._loop_seen
+        if (over, late) == self._loop_seen or now_s - self._loop_said_s < self.LOOP_REPORT_EVERY_S - 1e-9:
+            return
+        worst = max(((t.name, st.exec_time.max, t.budget_s) for t, st in sched.table() if t.budget_s),
+                    key=lambda x: x[1] / x[2], default=None)
+        detail = ""
+        if worst is not None:
+            speedup = sched.clock.speedup if sched.clock.paced else 1.0
+            detail = f"; {worst[0]} took up to {worst[1] * speedup * 1e3:.1f} ms of its {worst[2] * 1e3:.1f} ms budget"
+        self.firmware.event(now_s, "warning", f"Loop behind real time: {over - seen_over} task overruns, "
+                                              f"{late - seen_late} late ticks re-anchored{detail}")
+        self._loop_seen = (over, late)
+        self._loop_said_s = now_s
 
     # ---- what users reach for -----------------------------------------------------------------
     @property

@@ -438,6 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="FILE", help="also write the JSON here")
     s.set_defaults(func=cmd_soak)
 
+    # listed here for --help; main() hands `auvemu fuzz ...` to bridge.fuzz's own parser
+    sub.add_parser("fuzz", add_help=False, help="the long fuzzing campaign (auvemu fuzz --help); prints JSON")
+
     p = sub.add_parser("params", help="the parameter table; export or import parameter files",
                        description="list: every parameter with its default, unit, range and YAML key. "
                                    "export/import: the stored parameters (those set from a ground station) "
@@ -493,6 +496,11 @@ def main(argv: list[str] | None = None) -> int:
     from bridge.config import ConfigError
     from bridge.report import OutputError
 
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["fuzz"]:
+        from bridge.fuzz import main as fuzz_main
+
+        return fuzz_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

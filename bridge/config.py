@@ -219,8 +219,10 @@ ITEM_SCHEMAS = {
     "waypoint": {
         "lat_deg": Leaf("float", None, -90.0, 90.0, "deg", nullable=True, doc="give north_m/east_m instead"),
         "lon_deg": Leaf("float", None, -180.0, 180.0, "deg", nullable=True, doc="give north_m/east_m instead"),
-        "north_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
-        "east_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True, doc="give lat_deg/lon_deg instead"),
+        "north_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True,
+                        doc="give lat_deg/lon_deg instead"),
+        "east_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True,
+                       doc="give lat_deg/lon_deg instead"),
         "radius_m": Leaf("float", None, 0.5, 500.0, "m", nullable=True, doc="the GUID_WP_RADIUS parameter"),
         "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
         "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
@@ -587,7 +589,8 @@ def assemble(layers: list[Layer]) -> SimConfig:
     cfg = _build(tree, params, items, events, sources, [(layer.source, layer.tree) for layer in stack])
     why = params_problem(cfg.params)
     if why:
-        src = next((layer.source for layer in reversed(stack) if layer.params), sources[-1] if sources else "configuration")
+        last = sources[-1] if sources else "configuration"
+        src = next((layer.source for layer in reversed(stack) if layer.params), last)
         raise ConfigError(f"{src}: autopilot: the parameters do not work together: {why}")
     return cfg
 

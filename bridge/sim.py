@@ -223,7 +223,7 @@ class Simulation:
                 port.frame_cap = max(64, int(2 * LINE_RATE_FRAMES_PER_S / self.rate_hz))
             if not self.bus_spec.synchronous:
                 # lockstep over an asynchronous bus: each side waits for the other's message of this tick
-                nav_id, servo_id = int(self.params["CAN_NAV_ID"]), int(self.params["CAN_SERVO_ID"])
+                nav_id = int(self.params["CAN_NAV_ID"])
                 fw_port.gate = lambda rx: rx.source_node_id == nav_id and type(rx.message) is GlobalNavigationSolution
                 board_port.gate = lambda rx: rx.source_node_id == ap_id and type(rx.message) is ArrayCommand
                 fw_port.gate_wait_s = board_port.gate_wait_s = cfg.bus_wait_s

@@ -24,7 +24,6 @@ current).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 RHO_KGM3 = 1025.0

@@ -5,7 +5,6 @@ plant and the autopilot as two processes over python-can-remote."""
 from __future__ import annotations
 
 import json
-import math
 import random
 import socket
 import subprocess
@@ -19,7 +18,7 @@ from bridge import config
 from bridge.canbus import BusSpec, open_bus, parse_bus_spec
 from bridge.runner import run_mission
 from bridge.sim import Simulation
-from conftest import DEFAULT_RUDDER, MISSIONS, PAPER_STEP, ROOT, run
+from conftest import DEFAULT_RUDDER, PAPER_STEP, ROOT, run
 
 HOSMC = {"autopilot__controller": "hosmc"}
 

@@ -237,6 +237,60 @@ def test_gcs_link_lost_while_armed_holds_heading_and_recovers(tmp_path, mode):
         c.close()
 
 
+# ---- the loop missing real time ----------------------------------------------------------------
+
+class FakeWall:
+    """The host's clock, moving only when the scheduler sleeps or a task 'works' (no real waits)."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.t += dt
+
+
+def test_a_task_over_its_budget_is_reported_and_the_loop_catches_up_without_a_burst():
+    from autopilot.scheduler import Task, WallClock
+
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], speedup=1.0) as emu:
+        wall = FakeWall()
+        emu.sim.scheduler.clock = WallClock(1.0, sleep=wall.sleep, now=wall.now)
+        starts: list[float] = []
+        slow_at = {round(5.0 * 50)}
+
+        def slow(now_s: float) -> None:
+            starts.append(wall.t)
+            if round(now_s * 50) in slow_at:
+                wall.t += 0.1  # this tick's task takes five periods of wall time
+
+        emu.add_task(Task("slow", 50, slow, budget_s=0.005))
+        c = MavClient(emu)
+        c.wait("HEARTBEAT")
+        guided_on_heading(c, 20.0, settle_s=20.0)
+        texts = [t for t in c.texts() if t.startswith("Loop behind real time")]
+        assert texts == ["Loop behind real time: 1 task overruns, 1 late ticks re-anchored; "
+                         "slow took up to 100.0 ms of its 5.0 ms budget"]
+        sched = emu.sim.scheduler
+        assert sched.late_ticks == 1 and dict(sched.stats())["slow"]["overruns"] == 1
+        k = round(5.0 * 50)
+        gaps = [b - a for a, b in zip(starts[k + 1:], starts[k + 2:])]
+        assert min(gaps) == pytest.approx(0.02, abs=1e-9)  # re-anchored: no burst of back-to-back ticks
+        assert emu.firmware.status.ticks == sched.tick  # no tick skipped in simulated time
+        assert c.heading_deg() == pytest.approx(20.0, abs=0.5)
+        c.close()
+
+
+def test_a_slow_tick_in_lockstep_is_not_an_overrun():
+    """Budgets are real-time deadlines: in lockstep nothing waits on a slow task, nothing is said."""
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"]) as emu:
+        emu.step(3.0)
+        assert emu.sim.scheduler.overruns == 0
+        assert not any("Loop behind" in e.text for e in emu.firmware.events)
+
+
 # ---- logging ------------------------------------------------------------------------------------
 
 def test_a_full_disk_stops_the_logs_not_the_vehicle(tmp_path):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-from autopilot.messages import ESC_RAW_MAX
 from autopilot.params import STREAMS
 from bridge.mavlink.dialect import mavlink as M
 
