@@ -7,64 +7,23 @@ from __future__ import annotations
 
 import csv
 import math
-import queue
-import selectors
-import signal
 import socket
-import subprocess
-import sys
 import threading
-import time
 
 import pytest
 
 from autopilot.params import PARAMS
 from bridge import paramfile
 from bridge.metrics import leg_metrics
+from realclients import Console, Vehicle, free_port
 
 pytestmark = pytest.mark.timeout(180)
 
 
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Vehicle:
-    """`auvemu run` in a subprocess; ready once it has printed where it listens."""
-
-    def __init__(self, tmp_path, *args: str, speedup: float = 4.0, duration: float = 120.0) -> None:
-        self.log_dir = tmp_path / "logs"
-        self.params = tmp_path / "vehicle.parm"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "bridge.cli", "run", "--speedup", str(speedup), "--duration", str(duration),
-             "--params", str(self.params), "--log-dir", str(self.log_dir), *args],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        sel = selectors.DefaultSelector()
-        sel.register(self.proc.stdout, selectors.EVENT_READ)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            if sel.select(timeout=1.0):
-                line = self.proc.stdout.readline()
-                if line.startswith("auvemu: vehicle"):
-                    break
-                assert line, "auvemu run exited before it was ready"
-        else:
-            raise AssertionError("auvemu run did not start")
-        sel.close()
-
-    def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        out, _ = self.proc.communicate(timeout=60)
-        assert self.proc.returncode == 0, out
-        return out
-
-    def log(self) -> dict:
-        with open(self.log_dir / "run.csv") as f:
-            rows = list(csv.DictReader(f))
-        return {k: [float(r[k]) for r in rows] for k in ("t_s", "heading_deg", "setpoint_deg", "rudder_cmd_deg")}
+def run_log(v: Vehicle) -> dict:
+    with open(v.log_dir / "run.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: [float(r[k]) for r in rows] for k in ("t_s", "heading_deg", "setpoint_deg", "rudder_cmd_deg")}
 
 
 def settling_after_setpoint(log: dict, setpoint_deg: float) -> dict:
@@ -77,46 +36,6 @@ def settling_after_setpoint(log: dict, setpoint_deg: float) -> dict:
     return leg_metrics(np.array(t[sl]), np.array(psi[sl]), setpoint_deg, np.array(rud[sl]), 50.0, rud[start - 1])
 
 
-class Console:
-    """MAVProxy's interactive console over pipes; waits read its output, never sleep."""
-
-    def __init__(self, master: str) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "MAVProxy.mavproxy", "--master", master, "--no-state"],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip())
-
-    def send(self, command: str) -> None:
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, text: str, timeout: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                line = self.lines.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            self.seen.append(line)
-            if text in line:
-                return line
-        raise AssertionError(f"MAVProxy never printed {text!r}; it printed:\n" + "\n".join(self.seen[-30:]))
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.stdin.close()  # EOF: MAVProxy exits cleanly
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-
-
 def test_mavproxy_flies_the_vehicle(tmp_path):
     """Connect, download every parameter, set one, switch mode, arm, command a 2° heading change
     with CONDITION_YAW, and check the turn against the core issue's settling target.
@@ -126,7 +45,7 @@ def test_mavproxy_flies_the_vehicle(tmp_path):
     nothing to do with MAVLink."""
     port = free_port()
     v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", "--plant", "linear", duration=100.0)
-    mp = Console(f"tcp:127.0.0.1:{port}")
+    mp = Console(f"tcp:127.0.0.1:{port}", "--no-state", cwd=tmp_path)
     try:
         mp.expect("Detected vehicle 1:1")
         mp.expect(f"Received {len(PARAMS)} parameters")  # every parameter, by the exact param_count
@@ -146,7 +65,7 @@ def test_mavproxy_flies_the_vehicle(tmp_path):
         mp.close()
     v.stop()
     assert paramfile.read(v.params)["HSM_K_SW"] == pytest.approx(0.4)  # set, and stored
-    m = settling_after_setpoint(v.log(), 2.0)
+    m = settling_after_setpoint(run_log(v), 2.0)
     assert m["settling_time_2pct_s"] is not None and m["settling_time_2pct_s"] <= 13.0  # the core target (linear)
     assert abs(m["steady_state_error_deg"]) <= 0.01
 

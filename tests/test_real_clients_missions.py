@@ -26,13 +26,8 @@ from __future__ import annotations
 
 import json
 import math
-import queue
 import re
-import selectors
-import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -42,6 +37,7 @@ import pytest
 from autopilot.geo import LocalFrame
 from bridge.mavlink.dialect import mavlink as M
 from bridge.missionfile import read_mission
+from realclients import Console, Inbox, Vehicle, free_port
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -82,103 +78,6 @@ def same(a: float, b: float) -> bool:
     return a == b or (math.isnan(a) and math.isnan(b))
 
 
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Vehicle:
-    """`auvemu run` in a subprocess, in its own directory; ready once it says where it listens."""
-
-    def __init__(self, tmp_path: Path, *mavlink: str) -> None:
-        self.log_dir = tmp_path / "logs"
-        self.store = tmp_path / "mission.plan"
-        cfg = tmp_path / "vehicle.yaml"
-        cfg.write_text(CONFIG)
-        args = [a for url in mavlink for a in ("--mavlink", url)]
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "bridge.cli", "run", "--config", str(cfg), "--speedup", str(SPEEDUP),
-             "--duration", "600", "--params", str(tmp_path / "vehicle.parm"), "--mission-store", str(self.store),
-             "--log-dir", str(self.log_dir), *args],
-            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        sel = selectors.DefaultSelector()
-        sel.register(self.proc.stdout, selectors.EVENT_READ)
-        deadline = time.monotonic() + 30
-        try:
-            while time.monotonic() < deadline:
-                if sel.select(timeout=1.0):
-                    line = self.proc.stdout.readline()
-                    if line.startswith("auvemu: vehicle"):
-                        break
-                    assert line, "auvemu run exited before it was ready"
-            else:
-                raise AssertionError("auvemu run did not start")
-        finally:
-            sel.close()
-        # keep draining its status lines, so that a full pipe never blocks it
-        self.output: list[str] = []
-        self._reader = threading.Thread(target=lambda: self.output.extend(self.proc.stdout), daemon=True)
-        self._reader.start()
-
-    def stop(self) -> None:
-        """SIGTERM: the vehicle stops cleanly and flushes its logs."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(timeout=60)
-        self._reader.join(timeout=10)
-        assert self.proc.returncode == 0, "".join(self.output[-20:])
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-
-
-class Console:
-    """MAVProxy's interactive console over pipes, logging what it receives to `tlog`; waits read
-    its output, never sleep."""
-
-    def __init__(self, master: str, cwd: Path, tlog: Path) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "MAVProxy.mavproxy", "--master", master, "--logfile", str(tlog)],
-            cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip())
-
-    def send(self, command: str) -> None:
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, pattern: str, timeout: float = 30.0) -> re.Match:
-        """The first line from now on that matches the regular expression `pattern`."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                line = self.lines.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            self.seen.append(line)
-            found = re.search(pattern, line)
-            if found:
-                return found
-        raise AssertionError(f"MAVProxy never printed {pattern!r}; it printed:\n" + "\n".join(self.seen[-40:]))
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.proc.stdin.close()  # EOF: MAVProxy exits cleanly and closes its tlog
-                self.proc.wait(timeout=20)
-            except (subprocess.TimeoutExpired, BrokenPipeError):
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-
-
 @pytest.fixture
 def processes():
     """Whatever a test starts is gone after it, however it ended."""
@@ -192,11 +91,11 @@ def processes():
 
 
 def wait_for(condition, timeout: float, what: str) -> None:
-    """Poll (the clients run on the wall clock) until `condition()` holds, or fail after `timeout` s."""
+    """For what no callback announces: MAVProxy's tlog on disk. Poll it until `condition()`."""
     deadline = time.monotonic() + timeout
     while not condition():
         assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.1)
+        threading.Event().wait(0.1)  # the file has no notification; the wait is bounded by the deadline
 
 
 def tlog_messages(path: Path, types: list[str]) -> list:
@@ -281,10 +180,10 @@ def test_mavproxy_loads_lists_saves_and_runs_a_mission(tmp_path, processes):
     src.write_text(wpl_text())
     sent = wpl_rows(src)
     port = free_port()
-    v = Vehicle(tmp_path, f"tcpin:127.0.0.1:{port}")
+    v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", speedup=SPEEDUP, duration=600, config_text=CONFIG)
     processes.append(v)
     tlog = tmp_path / "mavproxy" / "mav.tlog"  # what MAVProxy receives
-    mp = Console(f"tcp:127.0.0.1:{port}", tmp_path, tlog)
+    mp = Console(f"tcp:127.0.0.1:{port}", "--logfile", str(tlog), cwd=tmp_path)
     processes.append(mp)
     mp.expect("Detected vehicle 1:1")
     mp.send("set flushlogs True")  # its tlog writer drops what is still queued when MAVProxy exits
@@ -296,15 +195,15 @@ def test_mavproxy_loads_lists_saves_and_runs_a_mission(tmp_path, processes):
     mp.send("wp list")
     mp.expect(f"Requesting {len(ITEMS)} waypoints")
     for row in sent:  # seq, current, frame, command, autocontinue, p1..p4, x, y, z
-        f = mp.expect(LIST_LINE).groups()
+        f = mp.expect_re(LIST_LINE).groups()
         assert (int(f[0]), int(f[1]), int(f[9]), int(f[10])) == (row[3], row[2], row[1], row[4])
         assert all(same(float(a), b) for a, b in zip(f[5:9], row[5:9]))  # printed to 0.1
         assert float(f[2]) == pytest.approx(row[9], abs=1e-7) and float(f[3]) == pytest.approx(row[10], abs=1e-7)
         assert float(f[4]) == row[11]
-    listed = Path(mp.expect(r"Saved waypoints to (\S+)").group(1))  # MAVProxy's log directory
+    listed = Path(mp.expect_re(r"Saved waypoints to (\S+)").group(1))  # MAVProxy's log directory
     assert_same_rows(wpl_rows(listed), sent, "wp list's way.txt")
     mp.send(f"wp save {out}")
-    mp.expect(f"Saved {len(ITEMS)} waypoints to {re.escape(str(out))}")
+    mp.expect(f"Saved {len(ITEMS)} waypoints to {out}")
     assert_same_rows(wpl_rows(out), sent, "wp save")
 
     mp.send("mode AUTO")  # MAVProxy names a submarine's modes by ArduSub's table: AUTO is 3, as here
@@ -371,13 +270,14 @@ def test_mavsdk_mission_raw_uploads_downloads_and_runs_a_mission(tmp_path, proce
     from mavsdk.plugins.mission_raw import MissionRaw
 
     port = free_port(socket.SOCK_DGRAM)
-    v = Vehicle(tmp_path, f"udpout:127.0.0.1:{port}")
+    v = Vehicle(tmp_path, "--mavlink", f"udpout:127.0.0.1:{port}", speedup=SPEEDUP, duration=600,
+                config_text=CONFIG)
     processes.append(v)
     sdk = Sdk(port)
     try:
         mission = MissionRaw(sdk.system)
         direct = MavlinkDirect(sdk.system)
-        reached, current, progress = [], [], []
+        reached, current, progress = Inbox(), Inbox(), Inbox()
         direct.subscribe_message("MISSION_ITEM_REACHED", lambda m, *_: reached.append(json.loads(m.fields_json)))
         direct.subscribe_message("MISSION_CURRENT", lambda m, *_: current.append(json.loads(m.fields_json)))
         mission.subscribe_mission_progress(lambda p, *_: progress.append((p.current, p.total)))
@@ -396,8 +296,8 @@ def test_mavsdk_mission_raw_uploads_downloads_and_runs_a_mission(tmp_path, proce
                  **{f"param{i}": 0 for i in range(1, 8)}}
         ack = direct.send_command(MavlinkMessage("COMMAND_LONG", 0, 0, 1, 1, json.dumps(start)))
         assert json.loads(ack.fields_json)["result"] == M.MAV_RESULT_ACCEPTED
-        wait_for(lambda: any(r["seq"] == LAST for r in reached), 60.0, "the last MISSION_ITEM_REACHED")
-        wait_for(lambda: progress and progress[-1] == (len(ITEMS), len(ITEMS)), 10.0, "mission_progress at the end")
+        reached.wait(lambda rs: any(r["seq"] == LAST for r in rs), 60.0, "the last MISSION_ITEM_REACHED")
+        progress.wait(lambda ps: ps and ps[-1] == (len(ITEMS), len(ITEMS)), 10.0, "mission_progress at the end")
         assert mission.is_mission_finished()
     finally:
         sdk.close()
@@ -421,19 +321,20 @@ def test_mavsdk_start_mission_sets_auto(tmp_path, processes):
     from mavsdk.plugins.mission_raw import MissionRaw
 
     port = free_port(socket.SOCK_DGRAM)
-    v = Vehicle(tmp_path, f"udpout:127.0.0.1:{port}")
+    v = Vehicle(tmp_path, "--mavlink", f"udpout:127.0.0.1:{port}", speedup=SPEEDUP, duration=600,
+                config_text=CONFIG)
     processes.append(v)
     sdk = Sdk(port)
     try:
         mission = MissionRaw(sdk.system)
-        modes = []
+        modes = Inbox()
         MavlinkDirect(sdk.system).subscribe_message(
             "HEARTBEAT", lambda m, *_: modes.append(json.loads(m.fields_json)["custom_mode"]))
         mission.upload_mission(raw_items())
         Action(sdk.system).arm()
         mission.start_mission()  # MAVSDK reports success: the vehicle ACKed its DO_SET_MODE
         n = len(modes)
-        wait_for(lambda: len(modes) > n + 2, 10.0, "heartbeats after the mode change")
+        modes.wait(lambda ms: len(ms) > n + 2, 10.0, "heartbeats after the mode change")
         assert modes[-1] == 3  # AUTO
     finally:
         sdk.close()

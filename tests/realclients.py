@@ -1,0 +1,149 @@
+"""What the real-client tests share: `auvemu run` as a subprocess, MAVProxy's console over
+pipes, MAVSDK callbacks collected for waiting. These clients keep wall-clock time-outs, so here,
+and only here, waits have wall-clock deadlines; each waits on an event (a line printed, a message
+received), never on a fixed sleep."""
+
+from __future__ import annotations
+
+import queue
+import re
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Vehicle:
+    """`auvemu run` in a subprocess (logs, parameters and missions in `tmp_path`); ready once it
+    has printed where it listens. Its output is drained all along, so a full pipe never blocks it."""
+
+    def __init__(self, tmp_path: Path, *args: str, speedup: float = 4.0, duration: float = 120.0,
+                 config_text: str | None = None) -> None:
+        self.log_dir = tmp_path / "logs"
+        self.params = tmp_path / "vehicle.parm"
+        self.store = tmp_path / "mission.plan"
+        extra = list(args)
+        if config_text is not None:
+            cfg = tmp_path / "vehicle.yaml"
+            cfg.write_text(config_text)
+            extra = ["--config", str(cfg), *extra]
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "bridge.cli", "run", "--speedup", str(speedup), "--duration", str(duration),
+             "--params", str(self.params), "--mission-store", str(self.store), "--log-dir", str(self.log_dir),
+             *extra],
+            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        sel = selectors.DefaultSelector()
+        sel.register(self.proc.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + 30
+        try:
+            while time.monotonic() < deadline:
+                if sel.select(timeout=1.0):
+                    line = self.proc.stdout.readline()
+                    if line.startswith("auvemu: vehicle"):
+                        break
+                    assert line, "auvemu run exited before it was ready"
+            else:
+                raise AssertionError("auvemu run did not start")
+        finally:
+            sel.close()
+        self.output: list[str] = []
+        self._reader = threading.Thread(target=lambda: self.output.extend(self.proc.stdout), daemon=True)
+        self._reader.start()
+
+    def stop(self) -> str:
+        """SIGTERM: the vehicle stops cleanly, flushes its logs; its output."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(timeout=60)
+        self._reader.join(timeout=10)
+        out = "".join(self.output)
+        assert self.proc.returncode == 0, out[-3000:]
+        return out
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+
+class Console:
+    """MAVProxy's interactive console over pipes; waits read its output."""
+
+    def __init__(self, master: str, *args: str, cwd: Path | None = None) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "MAVProxy.mavproxy", "--master", master, *args],
+                                     cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip())
+
+    def send(self, command: str) -> None:
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect_re(self, pattern: str, timeout: float = 30.0) -> re.Match:
+        """The first line from now on that matches the regular expression `pattern`."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            self.seen.append(line)
+            found = re.search(pattern, line)
+            if found:
+                return found
+        raise AssertionError(f"MAVProxy never printed {pattern!r}; it printed:\n" + "\n".join(self.seen[-40:]))
+
+    def expect(self, text: str, timeout: float = 30.0) -> str:
+        """The first line from now on that contains `text`."""
+        return self.expect_re(re.escape(text), timeout).string
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()  # EOF: MAVProxy exits cleanly and closes its tlog
+                self.proc.wait(timeout=20)
+            except (subprocess.TimeoutExpired, BrokenPipeError):
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+
+
+class Inbox:
+    """Values a client's callbacks deliver from its own threads; `wait` until one is there."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+        self._cond = threading.Condition()
+
+    def append(self, item) -> None:
+        with self._cond:
+            self.items.append(item)
+            self._cond.notify_all()
+
+    def wait(self, predicate, timeout: float, what: str) -> None:
+        with self._cond:
+            assert self._cond.wait_for(lambda: predicate(self.items), timeout), f"timed out waiting for {what}"
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+    def __iter__(self):
+        return iter(list(self.items))
