@@ -10,7 +10,13 @@ Navigation solution (`NavGate`), each refusal counted by kind:
 * a heading jump: the measured heading differs from the estimate's one-step prediction by more
   than NAV_JUMP_DEG (30° by default; the vehicle turns at a few degrees a second, ≤ 0.2° a
   sample at 50 Hz). Refused, until the new heading has persisted for NAV_REALIGN_S; then it is
-  taken as a sensor realignment, the estimate is reset to it, and the firmware says so.
+  taken as a sensor realignment, the estimate is reset to it, and the firmware says so. The first
+  sample after an outage (none for FS_MISSED periods) is not judged: the prediction it would be
+  compared with is dead reckoning by then, so it is taken as a realignment at once.
+
+Refusals of one kind in a row are one episode: the firmware says so once, with the numbers of the
+first (`detail`), and the health monitor reports the kind, so a noisy sensor cannot flood the
+ground station.
 
 A refused sample does not count as data, so a fault that persists makes the navigation stream
 stale and the health monitor declares the node lost after FS_MISSED periods, with the refusal as
@@ -46,25 +52,41 @@ def _used(nav: GlobalNavigationSolution) -> tuple:
     return nav.latitude, nav.longitude, nav.orientation_xyzw, nav.linear_velocity_body, nav.angular_velocity_body
 
 
+REFUSALS = {
+    "nonfinite": "non-finite field",
+    "frozen": "frozen (the same solution repeated)",
+    "jump": "heading jump refused",
+}
+
+
 @dataclass
 class NavGate:
     jump_rad: float
     realign_s: float
+    stale_s: float  # no sample for this long: the next is not judged against a stale prediction
     counts: dict[str, int] = field(default_factory=lambda: {"nonfinite": 0, "frozen": 0, "jump": 0, "realigned": 0})
+    detail: str = ""  # what the latest refusal or realignment was, with its numbers
     _last: GlobalNavigationSolution | None = None
+    _seen_s: float | None = None  # when the latest finite, fresh sample came (accepted or not)
     _jump_since_s: float | None = None
 
     def check(self, nav: GlobalNavigationSolution, predicted_heading_rad: float | None, moving: bool,
               now_s: float) -> tuple[str, str | None]:
-        """("accept" | "reject" | "realign", the reason for a refusal or a realignment)."""
+        """("accept", None), ("reject", kind) with kind a key of REFUSALS, or ("realign", None);
+        `detail` then says what it was, with its numbers."""
         if not _finite(nav):
             self.counts["nonfinite"] += 1
-            return "reject", "non-finite field"
+            self.detail = REFUSALS["nonfinite"]
+            return "reject", "nonfinite"
         last = self._last
-        if last is not None and (nav.timestamp == last.timestamp or (moving and _used(nav) == _used(last))):
+        # a timestamp of 0 is DroneCAN's "unknown": only a known timestamp that repeats says frozen
+        if last is not None and ((nav.timestamp and nav.timestamp == last.timestamp)
+                                 or (moving and _used(nav) == _used(last))):
             self.counts["frozen"] += 1
-            return "reject", "frozen (the same solution repeated)"
+            self.detail = REFUSALS["frozen"]
+            return "reject", "frozen"
         self._last = nav
+        seen, self._seen_s = self._seen_s, now_s
         if predicted_heading_rad is None:
             self._jump_since_s = None
             return "accept", None
@@ -72,14 +94,23 @@ class NavGate:
         if abs(jump) <= self.jump_rad:
             self._jump_since_s = None
             return "accept", None
+        if seen is None or now_s - seen > self.stale_s + 1e-9:
+            # the first sample after an outage: the prediction is dead reckoning, not a reference
+            self._jump_since_s = None
+            self.counts["realigned"] += 1
+            gap = "" if seen is None else f" after {now_s - seen:.1f} s without navigation"
+            self.detail = f"heading reset by {math.degrees(jump):+.1f}°{gap}"
+            return "realign", None
         if self._jump_since_s is None:
             self._jump_since_s = now_s
         if now_s - self._jump_since_s + 1e-9 >= self.realign_s:
             self._jump_since_s = None
             self.counts["realigned"] += 1
-            return "realign", f"heading reset by {math.degrees(jump):+.1f}°"
+            self.detail = f"heading reset by {math.degrees(jump):+.1f}°"
+            return "realign", None
         self.counts["jump"] += 1
-        return "reject", f"heading jump of {math.degrees(jump):+.1f}° refused"
+        self.detail = f"heading jump of {math.degrees(jump):+.1f}° refused"
+        return "reject", "jump"
 
     def refusals(self) -> int:
         return self.counts["nonfinite"] + self.counts["frozen"] + self.counts["jump"]

@@ -21,7 +21,7 @@ from typing import Iterable, Protocol
 from autopilot import control
 from autopilot.control.base import ControlOutput, design_model_from
 from autopilot.estimator import Estimate, Estimator
-from autopilot.faults import MOVING_MPS, NavGate, RudderWatch
+from autopilot.faults import MOVING_MPS, REFUSALS, NavGate, RudderWatch
 from autopilot.geo import LocalFrame, wrap_pi
 from autopilot.health import HealthMonitor
 from autopilot.messages import (
@@ -127,10 +127,11 @@ class Firmware:
         self.node_id = int(p["CAN_NODE_ID"])
         self.ids = {"rudder": int(p["CAN_SERVO_ID"]), "esc": int(p["CAN_ESC_ID"]), "nav": int(p["CAN_NAV_ID"])}
         self.health = HealthMonitor.for_ids(self.ids, self.dt, int(p["FS_MISSED"]), p["FS_NODE_TIMEOUT"])
-        self.nav_gate = NavGate(math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"])
+        self.nav_gate = NavGate(math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"], int(p["FS_MISSED"]) * self.dt)
         self._nav_refusal: str | None = None
         self.rudder_watch = RudderWatch(math.radians(p["RUD_STUCK_DEG"]), p["RUD_STUCK_S"])
         self._rudder_sent = 0.0  # the rudder command of the previous tick [rad]
+        self._rudder_scale_rad = math.radians(p["RUD_SCALE_DEG"])  # UNITLESS ±1 at the servo
         self.speed_ratio = 1.0  # measured speed over DM_SPEED, as the design model is scheduled
         self.estimator = Estimator(design_model_from(p), self.dt, p["EST_GAIN"], self.frame)
         self.controller = control.build(p, self.dt)
@@ -297,19 +298,19 @@ class Firmware:
         if isinstance(msg, NodeStatus):
             self.health.on_node_status(role, msg, now_s)
         elif role == "nav" and isinstance(msg, GlobalNavigationSolution):
-            verdict, reason = self.nav_gate.check(
-                msg, self.estimator.predicted_heading(), self.estimator.moving(MOVING_MPS), now_s)
+            gate = self.nav_gate
+            verdict, kind = gate.check(msg, self.estimator.predicted_heading(), self.estimator.moving(MOVING_MPS), now_s)
             if verdict == "reject":
-                self.health.on_refused("nav", reason)
-                if reason != self._nav_refusal:
-                    self.event(now_s, "warning", f"Navigation: {reason}")
-                self._nav_refusal = reason
+                self.health.on_refused("nav", REFUSALS[kind])
+                if kind != self._nav_refusal:
+                    self.event(now_s, "warning", f"Navigation: {gate.detail}")
+                self._nav_refusal = kind
                 return
             self._nav_refusal = None
             if verdict == "realign":
                 self.estimator.realign(msg)
                 self._needs_reset = True  # the reference restarts from the new heading
-                self.event(now_s, "warning", f"Navigation realigned: {reason}")
+                self.event(now_s, "warning", f"Navigation realigned: {gate.detail}")
             else:
                 self.estimator.on_nav(msg)
             self.health.on_data("nav", now_s)
@@ -333,7 +334,9 @@ class Firmware:
         self.estimator.retune(design_model_from(p, self.speed_ratio), p["EST_GAIN"])
         self.health.missed_periods = int(p["FS_MISSED"])
         self.health.node_timeout_s = p["FS_NODE_TIMEOUT"]
-        self.nav_gate.jump_rad, self.nav_gate.realign_s = math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"]
+        gate = self.nav_gate
+        gate.jump_rad, gate.realign_s, gate.stale_s = math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"], \
+            int(p["FS_MISSED"]) * self.dt
         self.rudder_watch.band_rad, self.rudder_watch.time_s = math.radians(p["RUD_STUCK_DEG"]), p["RUD_STUCK_S"]
         self.speed_mps = p["SPD_CRUISE"]
         self._cruise_raw = self._esc_raw()
@@ -467,13 +470,13 @@ class Firmware:
         return max(-ESC_RAW_MAX, min(ESC_RAW_MAX, raw))
 
     def _actuate(self, rudder_rad: float) -> None:
-        unitless = rudder_rad / self.controller.rudder_limit_rad
+        unitless = rudder_rad / self._rudder_scale_rad
         unitless = 1.0 if unitless > 1.0 else -1.0 if unitless < -1.0 else unitless
         raw = self._cruise_raw if self.armed else 0
         # the rudder command last: a plant that waits for it then has the propeller's too
         self.port.send(RawCommand((raw,)))
         self.port.send(ArrayCommand((Command(RUDDER_ACTUATOR_ID, COMMAND_TYPE_UNITLESS, unitless),)))
-        self._rudder_sent = unitless * self.controller.rudder_limit_rad
+        self._rudder_sent = unitless * self._rudder_scale_rad
         self.status.prop_cmd_radps = raw / ESC_RAW_MAX * self.params["ESC_MAX_RADS"]
 
     def _node_status(self, now_s: float) -> None:

@@ -168,8 +168,12 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("HSM_BETA", 1.0, "1/s", 1e-3, 100, "hosmc.beta", "s_c = ṡ + β s"),
     _p("HSM_K_SW", 0.3, "rad/s", 0, 10, "hosmc.k_switch", "switching gain on sat(s_c/Φ)"),
     _p("HSM_PHI", 0.02, "", 1e-6, 10, "hosmc.phi", "boundary layer Φ of s_c"),
-    # Rudder, as the firmware knows it (ArrayCommand UNITLESS ±1 = ±RUD_LIMIT_DEG)
-    _p("RUD_LIMIT_DEG", 20.0, "deg", 1, 45, "rudder_limit_deg", "rudder travel; full-scale of the UNITLESS command"),
+    # Rudder, as the firmware knows it (ArrayCommand UNITLESS ±1 = ±RUD_SCALE_DEG)
+    _p("RUD_LIMIT_DEG", 20.0, "deg", 1, 45, "rudder_limit_deg",
+       "rudder travel the controllers may use (at most RUD_SCALE_DEG)"),
+    _p("RUD_SCALE_DEG", 20.0, "deg", 1, 90, "rudder_scale_deg",
+       "the servo's full scale: the angle its UNITLESS command ±1 means (a property of the servo)",
+       reboot_required=True),
     # Estimator
     _p("EST_GAIN", 1.0, "", 0.01, 1, "estimator_gain",
        "weight of the measurement against the design-model prediction (1: measurement only)"),

@@ -319,6 +319,11 @@ class Scheduler:
             self.wall_time_s += self.clock.now() - t0
 
 
+def rate_at_most(base_rate_hz: int, wanted_hz: int) -> int:
+    """The highest task rate not above `wanted_hz` that divides the base rate (1 Hz always does)."""
+    return max(d for d in range(1, min(wanted_hz, base_rate_hz) + 1) if base_rate_hz % d == 0)
+
+
 def _divisors_hint(rate: int) -> str:
     ds = [d for d in range(1, rate + 1) if rate % d == 0]
     shown = [rate // d for d in ds][:6]

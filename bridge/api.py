@@ -148,7 +148,8 @@ class Emulator:
         detail = ""
         if worst is not None:
             speedup = sched.clock.speedup if sched.clock.paced else 1.0
-            detail = f"; {worst[0]} took up to {worst[1] * speedup * 1e3:.1f} ms of its {worst[2] * 1e3:.1f} ms budget"
+            detail = (f"; {worst[0]} has taken up to {worst[1] * speedup * 1e3:.1f} ms of its "
+                      f"{worst[2] * 1e3:.1f} ms budget")
         self.firmware.event(now_s, "warning", f"Loop behind real time: {over - seen_over} task overruns, "
                                               f"{late - seen_late} late ticks re-anchored{detail}")
         self._loop_seen = (over, late)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -216,7 +217,6 @@ def cmd_autopilot(args) -> int:
 
 
 def _status_line(emu) -> str:
-    import math
 
     fw = emu.firmware
     st = fw.status
@@ -237,7 +237,7 @@ def _status_line(emu) -> str:
 def cmd_run(args) -> int:
     import signal
 
-    from autopilot.scheduler import Task
+    from autopilot.scheduler import Task, rate_at_most
     from bridge.api import DEFAULT_ENDPOINTS, Emulator
     from bridge.mavlink.links import LinkError
     from bridge.missionfile import MissionFileError
@@ -272,7 +272,7 @@ def cmd_run(args) -> int:
                 print(f"{e.t:8.2f} s  {e.severity.upper():<9} {e.text}", flush=True)
             printed[0] = events.total
 
-        emu.add_task(Task("console", 10, console))
+        emu.add_task(Task("console", rate_at_most(emu.sim.rate_hz, 10), console))
         print(f"auvemu: vehicle {emu.vehicle.sysid}/{emu.vehicle.compid} on {', '.join(emu.addresses())}; "
               f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
     try:
@@ -339,10 +339,13 @@ def cmd_bench(args) -> int:
 
 
 def cmd_soak(args) -> int:
-    from bridge.soak import MISSION, run
+    from bridge.soak import MIN_HOURS, MISSION, run
 
-    if not 0 < args.hours <= 8760:
-        raise UsageError(f"--hours {args.hours:g}: expected a number of simulated hours in (0, 8760]")
+    if not MIN_HOURS <= args.hours <= 8760:
+        raise UsageError(f"--hours {args.hours:g}: expected simulated hours in [{MIN_HOURS:g}, 8760] "
+                         "(a ten-minute warm-up, then memory every ten minutes)")
+    if not (math.isfinite(args.max_rss_growth_mb) and args.max_rss_growth_mb >= 0):
+        raise UsageError(f"--max-rss-growth-mb {args.max_rss_growth_mb:g}: expected a finite number of MB ≥ 0")
     result = run(args.hours, args.seed, _mission_path(args.mission) if args.mission else MISSION,
                  args.max_rss_growth_mb)
     text = json.dumps(result, allow_nan=False)

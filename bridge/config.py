@@ -628,10 +628,11 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
         math.radians(ini["heading_deg"]), ini["north_m"], ini["east_m"], ini["sway_mps"],
         math.radians(ini["yaw_rate_dps"]), math.radians(ini["rudder_deg"]),
     )
-    # Every parameter's value: the table's defaults, except that the firmware's rudder travel,
-    # cruise speed and ESC full scale follow the vehicle unless set explicitly.
+    # Every parameter's value: the table's defaults, except that the firmware's rudder travel and
+    # servo full scale, cruise speed and ESC full scale follow the vehicle unless set explicitly.
     vehicle_derived = {
         "RUD_LIMIT_DEG": min(45.0, rud["limit_deg"]),
+        "RUD_SCALE_DEG": min(90.0, rud["limit_deg"]),  # the emulated servo's ±1 is its travel
         "ESC_MAX_RADS": prop.max_speed_radps,
         "SPD_CRUISE": pl["surge_speed_mps"],
     }

@@ -13,6 +13,7 @@ what is allowed.
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
 import stat
@@ -105,8 +106,12 @@ def atomic_write(path: str | Path, text: str) -> None:
     """Replace `path` with `text` (UTF-8) so that readers see the old file or the new one, whole.
 
     The new file keeps the old one's permissions (a new file gets open()'s: 0o666 less the umask).
-    A temporary file a killed writer left is removed by the next save."""
-    p = Path(path)
+    A temporary file a killed writer left is removed by the next save. A symbolic link is written
+    through (its target is replaced, the link stays); anything but a regular file at the path (a
+    device, a FIFO, a directory) is refused with an OSError, never replaced."""
+    p = Path(os.path.realpath(path))
+    if p.exists() and not p.is_file():
+        raise OSError(errno.EINVAL, "not a regular file", str(path))
     data = text.encode("utf-8")
     fd, tmp = _create_temp(p)
     try:

@@ -6,9 +6,10 @@ PARAM_REQUEST_LIST every ten minutes) and reads all telemetry. Measured:
 
 * resident memory (VmRSS) every simulated ten minutes; its growth after the warm-up (the first
   tenth of the run, at least ten minutes), which must stay within `--max-rss-growth-mb` (5 MB);
-* time: the scheduler's simulated time against its tick count, and every `time_boot_ms` the
-  client receives against the simulated time it was sent at (it may lag by the client's polling
-  period, never run ahead or drift);
+* time: the firmware's count of control periods against the scheduler's ticks; every
+  `time_boot_ms` the client receives against the simulated time it reads it at (it may lag by
+  the client's polling period, never run ahead or go back); SYSTEM_TIME's date against its
+  `time_boot_ms` (their difference never changes);
 * wall time, ticks per second, mission loops, parameters received, refusals.
 
 `auvemu soak --hours 24` is the long run; CI runs `--hours 1`. It prints one JSON object and
@@ -22,10 +23,11 @@ import random
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.scheduler import Task
+from autopilot.scheduler import Task, rate_at_most
 
 MISSION = Path(__file__).resolve().parents[1] / "config" / "missions" / "box_loop.yaml"
 SAMPLE_S = 600.0
+MIN_HOURS = 0.5  # the ten-minute warm-up and two memory samples after it
 POLL_HZ = 10
 
 
@@ -53,6 +55,10 @@ class SoakClient:
     time_boot_checked: int = 0
     time_boot_max_lag_ms: int = 0
     time_boot_ahead: int = 0  # messages stamped after the time they were read at: must stay 0
+    time_boot_backwards: int = 0  # a time_boot_ms below the one before it: must stay 0
+    _last_boot_ms: int = -1
+    unix_minus_boot_us: list[int] = field(default_factory=lambda: [0, 0])  # SYSTEM_TIME's, min and max
+    system_times: int = 0
     _next_read_s: float = 0.0
     _next_list_s: float = 0.0
     _hb_due_s: float = 0.0
@@ -74,12 +80,21 @@ class SoakClient:
                 self.params_received += 1
             elif kind == "MISSION_CURRENT":
                 self._on_mission_current(m)
+            elif kind == "SYSTEM_TIME":
+                # the date and the boot clock must move together: their difference never changes
+                d = m.time_unix_usec - 1000 * m.time_boot_ms
+                lo, hi = self.unix_minus_boot_us
+                self.unix_minus_boot_us = [d, d] if not self.system_times else [min(lo, d), max(hi, d)]
+                self.system_times += 1
             boot_ms = getattr(m, "time_boot_ms", None)
             if boot_ms is not None:
                 self.time_boot_checked += 1
                 lag = now_ms - boot_ms
                 if lag < 0:
                     self.time_boot_ahead += 1
+                if boot_ms < self._last_boot_ms:
+                    self.time_boot_backwards += 1
+                self._last_boot_ms = boot_ms
                 self.time_boot_max_lag_ms = max(self.time_boot_max_lag_ms, lag)
         if now_s >= self._hb_due_s:
             self._hb_due_s = now_s + 1.0
@@ -117,17 +132,20 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
         client = SoakClient(conn, (emu.vehicle.sysid, emu.vehicle.compid), random.Random(seed), len(emu.params))
         samples: list[tuple[float, float]] = []
         sched = emu.sim.scheduler
-        emu.add_task(Task("soak_client", POLL_HZ, client.poll))
+        poll_hz = rate_at_most(emu.sim.rate_hz, POLL_HZ)
+        emu.add_task(Task("soak_client", poll_hz, client.poll))
         emu.add_task(Task("soak_sample", 1.0 / SAMPLE_S, lambda now: samples.append((now, rss_mb()))))
         emu.run(duration_s)
         end_s, ticks, wall_s = emu.now_s, sched.tick, sched.wall_time_s  # the scheduler's stopwatch
+        control_ticks = emu.firmware.status.ticks  # the firmware's own count of control periods
         fw = emu.firmware
         refusals = emu.vehicle.counters.as_dict()
         overruns = sched.overruns
         conn.close()
     after = [mb for t, mb in samples if t >= warmup_s - 1e-6]
     growth = (max(after) - after[0]) if after else 0.0
-    drift_s = end_s - ticks / fw.rate_hz
+    spread_us = client.unix_minus_boot_us[1] - client.unix_minus_boot_us[0]
+    lag_limit_ms = int(1000 / poll_hz + 1000 / fw.rate_hz)
     result = {
         "simulated_h": end_s / 3600.0,
         "wall_s": round(wall_s, 1),
@@ -142,11 +160,14 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
             "samples": [[round(t / 3600, 3), round(mb, 2)] for t, mb in samples],
         },
         "time": {
-            "sim_minus_ticks_s": drift_s,
+            "control_ticks_minus_scheduler_ticks": control_ticks - ticks,
+            "system_time_checked": client.system_times,
+            "system_time_unix_minus_boot_spread_us": spread_us,
+            "time_boot_ms_backwards": client.time_boot_backwards,
             "time_boot_ms_checked": client.time_boot_checked,
             "time_boot_ms_ahead": client.time_boot_ahead,
             "time_boot_ms_max_lag_ms": client.time_boot_max_lag_ms,
-            "time_boot_ms_limit_lag_ms": int(1000 / POLL_HZ + 1000 / fw.rate_hz),
+            "time_boot_ms_limit_lag_ms": lag_limit_ms,
         },
         "mission_loops": client.mission_loops,
         "params_received": client.params_received,
@@ -156,12 +177,19 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
     failures = []
     if growth > max_growth_mb:
         failures.append(f"RSS grew {growth:.2f} MB after warm-up (limit {max_growth_mb:g} MB)")
-    if drift_s != 0.0:
-        failures.append(f"simulated time drifted from the tick count by {drift_s!r} s")
-    if client.time_boot_ahead or client.time_boot_max_lag_ms > result["time"]["time_boot_ms_limit_lag_ms"]:
-        failures.append(f"time_boot_ms off: {client.time_boot_ahead} ahead, max lag {client.time_boot_max_lag_ms} ms")
-    if client.time_boot_checked == 0 or client.params_received == 0:
-        failures.append("the client received no telemetry or no parameters")
+    if len(after) < 2:
+        failures.append(f"too short to measure memory: {len(after)} samples after the warm-up")
+    if control_ticks != ticks:
+        failures.append(f"the control task ran {control_ticks} times in {ticks} ticks")
+    if spread_us > 1000:  # SYSTEM_TIME's two fields are each rounded to the millisecond at most
+        failures.append(f"SYSTEM_TIME's date drifted from its time_boot_ms by {spread_us} µs")
+    if client.time_boot_ahead or client.time_boot_backwards or client.time_boot_max_lag_ms > lag_limit_ms:
+        failures.append(f"time_boot_ms off: {client.time_boot_ahead} ahead, {client.time_boot_backwards} backwards, "
+                        f"max lag {client.time_boot_max_lag_ms} ms (limit {lag_limit_ms} ms)")
+    if client.time_boot_checked == 0 or client.params_received == 0 or client.system_times == 0:
+        failures.append("the client received no telemetry, no SYSTEM_TIME or no parameters")
+    if client.mission_loops == 0:
+        failures.append("the mission never completed a loop")
     result["ok"] = not failures
     result["failures"] = failures
     return result

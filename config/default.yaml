@@ -41,7 +41,7 @@ autopilot:
     k_switch: 0.3
     phi: 0.02
   estimator_gain: 1.0
-  # rudder_limit_deg, cruise_speed_mps and esc_full_scale_radps follow the vehicle unless set here
+  # rudder_limit_deg, rudder_scale_deg, cruise_speed_mps and esc_full_scale_radps follow the vehicle unless set here
   propeller_advance_m: 0.012
   can: {node_id: 10, servo_node_id: 20, esc_node_id: 30, nav_node_id: 40}
   failsafe: {missed_periods: 3, node_timeout_s: 3.0, node_loss_action: neutral}

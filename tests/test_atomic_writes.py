@@ -594,3 +594,26 @@ def test_a_failed_save_keeps_the_old_file_and_leaves_no_temp(tmp_path, monkeypat
     assert store.error == f"{path}: {os.strerror(errno.EIO)}"
     k.assert_is(path, "A", f"after a save that failed at {fail_at}")
     assert temps(path) == []
+
+
+def test_a_save_through_a_symlink_replaces_its_target_and_keeps_the_link(tmp_path):
+    """Regression: the rename replaced the link itself with a regular file, and the file it
+    pointed to kept the old text."""
+    target = tmp_path / "real.parm"
+    target.write_text("old\n")
+    link = tmp_path / "link.parm"
+    link.symlink_to(target)
+    paramfile.atomic_write(link, "new\n")
+    assert link.is_symlink() and target.read_text() == "new\n"
+
+
+def test_a_device_or_fifo_is_refused_not_replaced(tmp_path):
+    """Regression: `auvemu soak --out /dev/full` as root replaced the device with a regular file."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(OSError, match="not a regular file"):
+        paramfile.atomic_write(fifo, "x\n")
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    with pytest.raises(OSError, match="not a regular file"):
+        paramfile.atomic_write(tmp_path, "x\n")  # a directory
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe"]  # no temp file left either

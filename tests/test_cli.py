@@ -145,3 +145,13 @@ def test_a_ground_station_mission_file_runs_as_it_is(tmp_path):
     bad.write_text("{not json")
     r = auvemu("mission", bad, check=False)
     assert r.returncode == 2 and r.stderr.startswith(f"auvemu: error: {bad}: not JSON") and r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("rate", [25, 15])
+def test_run_at_a_loop_rate_that_ten_does_not_divide(tmp_path, rate):
+    """Regression: the console task ran at a fixed 10 Hz, which must divide the loop rate:
+    `auvemu run --rate 25` stopped with an internal error."""
+    r = auvemu("run", "--rate", rate, "--lockstep", "--duration", "12", "--params", "none", "--mission-store", "none",
+               "--mavlink", "udpout:127.0.0.1:9", "--log-dir", tmp_path)
+    assert "auvemu: stopped at 12.0 s" in r.stdout and r.stderr == ""
+    assert "rudder node 20 OK" in r.stdout  # the console printed the firmware's messages

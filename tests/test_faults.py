@@ -21,6 +21,7 @@ from bridge.api import Emulator
 from bridge.config import ConfigError
 from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.vehicle import ascii_text
+from bridge.nodes import NavNoise
 from bridge.testing import MavClient
 
 MISSIONS = Path(__file__).resolve().parents[1] / "config" / "missions"
@@ -168,8 +169,9 @@ def test_a_persistent_heading_jump_is_refused_then_taken_as_a_realignment(vehicl
     c.mark()
     c.emu.inject({"node": {"name": "nav", "heading_offset_deg": 90.0}})
     c.step(2.0)
-    lost = event_after(c, "nav node 40 lost: heading jump of +90.0° refused", t0)
+    lost = event_after(c, "nav node 40 lost: heading jump refused", t0)
     assert lost - t0 <= 4 * TICK + 1e-9
+    assert event_after(c, "Navigation: heading jump of +90.0° refused", t0) - t0 <= TICK + 1e-9
     realigned = event_after(c, "Navigation realigned: heading reset by +90", t0)
     assert realigned - t0 == pytest.approx(p["NAV_REALIGN_S"], abs=2 * TICK)
     assert event_after(c, "nav node 40 OK", realigned) - realigned <= TICK + 1e-9
@@ -181,6 +183,85 @@ def test_a_persistent_heading_jump_is_refused_then_taken_as_a_realignment(vehicl
     assert c.heading_deg() == pytest.approx(30.0, abs=0.5)
     assert math.degrees(c.emu.plant_state.psi) - truth0 == pytest.approx(-90.0, abs=1.0)
     assert fw.nav_gate.counts["realigned"] == 1
+
+
+def test_a_noisy_heading_jump_is_one_episode_not_a_flood(vehicle):
+    """Regression: each refused sample's angle made a new message (about 100 STATUSTEXTs a second
+    from a noisy sensor), pushing everything else out of the event log."""
+    c = vehicle
+    fw = c.emu.firmware
+    fw.params.set("NAV_REALIGN_S", 10.0)
+    c.emu.sim.board.nav.noise = NavNoise(heading_noise_deg=0.5)
+    guided_on_heading(c)
+    before = fw.events.total
+    c.emu.inject({"node": {"name": "nav", "heading_offset_deg": 90.0}})
+    c.step(12.0)
+    texts = [e.text for e in fw.events][-(fw.events.total - before):]
+    assert fw.nav_gate.counts["jump"] > 400  # every sample for 10 s was refused ...
+    assert sum(t.startswith("Navigation: heading jump of") for t in texts) == 1  # ... in one message
+    assert sum("nav node 40 lost" in t for t in texts) == 1
+    assert sum(t.startswith("Navigation realigned") for t in texts) == 1
+    assert len(texts) <= 6, texts
+
+
+def test_the_first_navigation_after_an_outage_is_taken_at_once(vehicle):
+    """Regression: after a long outage the estimate's dead-reckoned heading is far from the truth;
+    the returning (good) navigation was refused as a jump for NAV_REALIGN_S, prolonging the failsafe."""
+    c = vehicle
+    fw = c.emu.firmware
+    fw.params.set("FS_NODE_ACTION", 1)  # hold the rudder: the vehicle keeps turning blind
+    fw.params.set("NAV_REALIGN_S", 10.0)
+    guided_on_heading(c, 30.0, settle_s=20.0)
+    c.command(M.MAV_CMD_CONDITION_YAW, 120, 0, 0, 0)
+    c.step(2.0)
+    c.emu.inject({"node": {"name": "nav", "data_silent": True}})
+    c.step(30.0)
+    t_back = c.emu.now_s
+    c.emu.inject({"node": {"name": "nav", "data_silent": False}})
+    c.step(1.0)
+    ok = event_after(c, "nav node 40 OK", t_back)
+    assert ok - t_back <= 2 * TICK + 1e-9  # not NAV_REALIGN_S later
+    assert fw.nav_gate.counts["jump"] == 0
+    realigned = [e.text for e in fw.events if e.text.startswith("Navigation realigned")]
+    assert len(realigned) == 1 and "after 30.0 s without navigation" in realigned[0]
+    c.step(40.0)
+    assert c.heading_deg() == pytest.approx(120.0, abs=0.5)
+
+
+def test_a_navigation_sensor_without_timestamps_is_not_frozen():
+    """Regression: DroneCAN's timestamp 0 means unknown; a real sensor that sends it had every
+    sample after the first refused as frozen."""
+    from autopilot.faults import NavGate
+    from autopilot.messages import GlobalNavigationSolution
+
+    gate = NavGate(math.radians(30.0), 1.0, 0.06)
+    a = GlobalNavigationSolution(timestamp=0, latitude=36.8, longitude=-121.9, orientation_xyzw=(0, 0, 0, 1))
+    b = a._replace(latitude=36.80001)
+    assert gate.check(a, None, True, 0.0) == ("accept", None)
+    assert gate.check(b, 0.0, True, 0.02) == ("accept", None)
+    assert gate.check(b, 0.0, True, 0.04) == ("reject", "frozen")  # the same values while moving still are
+
+
+def test_a_lowered_rudder_limit_keeps_the_servo_scale_and_raises_no_stuck_alarm(vehicle):
+    """Regression: RUD_LIMIT_DEG was also the full scale of the UNITLESS command, so lowering it
+    from a ground station made the servo go further than commanded and the stuck-rudder watch
+    flap (about 20 "stuck" node failsafes in 100 s). The servo's scale is now RUD_SCALE_DEG."""
+    c = vehicle
+    fw = c.emu.firmware
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, int(ModeId.GUIDED)).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    fw.params.set("RUD_LIMIT_DEG", 12.0)
+    log = RudderLog(c)
+    for heading in (120, 300, 60):
+        c.command(M.MAV_CMD_CONDITION_YAW, heading, 0, 0, 0)
+        log.step(35.0)
+    assert not any("stuck" in e.text for e in fw.events)
+    assert max(abs(r) for _, r in log.samples) == pytest.approx(math.radians(12.0))  # it used the travel
+    assert math.degrees(abs(c.emu.sim.board.servo.command_rad)) <= 12.0 + 1e-9  # and the servo went no further
+    c.mark()
+    c.mav.param_set_send(1, 1, b"RUD_LIMIT_DEG", 30.0, M.MAV_PARAM_TYPE_REAL32)
+    assert c.wait("PARAM_VALUE", lambda m: m.param_id == "RUD_LIMIT_DEG").param_value == 12.0
+    assert any("beyond the servo's full scale" in t for t in c.texts())
 
 
 def test_a_fault_event_for_the_wrong_node_is_refused(vehicle):
@@ -272,7 +353,7 @@ def test_a_task_over_its_budget_is_reported_and_the_loop_catches_up_without_a_bu
         guided_on_heading(c, 20.0, settle_s=20.0)
         texts = [t for t in c.texts() if t.startswith("Loop behind real time")]
         assert texts == ["Loop behind real time: 1 task overruns, 1 late ticks re-anchored; "
-                         "slow took up to 100.0 ms of its 5.0 ms budget"]
+                         "slow has taken up to 100.0 ms of its 5.0 ms budget"]
         sched = emu.sim.scheduler
         assert sched.late_ticks == 1 and dict(sched.stats())["slow"]["overruns"] == 1
         k = round(5.0 * 50)
@@ -285,9 +366,16 @@ def test_a_task_over_its_budget_is_reported_and_the_loop_catches_up_without_a_bu
 
 def test_a_slow_tick_in_lockstep_is_not_an_overrun():
     """Budgets are real-time deadlines: in lockstep nothing waits on a slow task, nothing is said."""
+    from autopilot.scheduler import Task
+
     with Emulator(mavlink=["tcpin:127.0.0.1:0"]) as emu:
-        emu.step(3.0)
-        assert emu.sim.scheduler.overruns == 0
+        wall = FakeWall()
+        emu.sim.scheduler.clock.now = wall.now  # the stopwatch the scheduler times its tasks with
+        emu.add_task(Task("slow", 50, lambda t: setattr(wall, "t", wall.t + 0.1), budget_s=0.005))
+        emu.step(12.0)
+        stats = emu.sim.scheduler.stats()["slow"]
+        assert stats["runs"] == 600 and stats["exec"]["max_ms"] == pytest.approx(100.0)  # it was slow ...
+        assert emu.sim.scheduler.overruns == 0  # ... and that is no overrun in lockstep
         assert not any("Loop behind" in e.text for e in emu.firmware.events)
 
 

@@ -641,10 +641,10 @@ def test_refusal_counters_reach_sys_status_and_the_vehicle_status():
 def test_rudder_held_by_a_node_failsafe_respects_a_lowered_rudder_limit():
     from bridge.api import Emulator
 
-    with Emulator(mavlink=[], params_file=None) as emu:
+    with Emulator(mavlink=[], params_file=None, overrides={"plant.rudder.limit_deg": 45.0}) as emu:
         emu.step(0.1)
         fw = emu.firmware
-        fw.params.set("RUD_LIMIT_DEG", 45.0)
+        assert fw.params["RUD_LIMIT_DEG"] == fw.params["RUD_SCALE_DEG"] == 45.0
         fw.params.set("FS_NODE_ACTION", 1)
         fw.set_mode(ModeId.MANUAL, emu.now_s)
         fw.arm(emu.now_s)

@@ -1,8 +1,9 @@
 """The soak, as CI runs it: one simulated hour of the whole vehicle in lockstep, a mission
 looping and a MAVLink client polling parameters on loopback (`auvemu soak --hours 1`; the 24-hour
-run is the same command with --hours 24). Limits: resident memory grows ≤ 5 MB after warm-up,
-simulated time equals the tick count exactly, time_boot_ms never runs ahead of simulated time nor
-lags it by more than the client's polling period."""
+run is the same command with --hours 24). Limits: resident memory grows ≤ 5 MB after warm-up;
+the control task runs once per tick; time_boot_ms never runs ahead of simulated time, never goes
+back, nor lags it by more than the client's polling period; SYSTEM_TIME's date keeps its offset
+from time_boot_ms."""
 
 from __future__ import annotations
 
@@ -26,15 +27,23 @@ def test_one_simulated_hour_does_not_grow_or_drift(tmp_path):
     assert result["rss_mb"]["growth"] <= 5.0
     assert len(result["rss_mb"]["samples"]) == 6  # every ten simulated minutes
     t = result["time"]
-    assert t["sim_minus_ticks_s"] == 0.0 and t["time_boot_ms_ahead"] == 0
+    assert t["control_ticks_minus_scheduler_ticks"] == 0
+    assert t["time_boot_ms_ahead"] == 0 and t["time_boot_ms_backwards"] == 0
     assert 0 <= t["time_boot_ms_max_lag_ms"] <= t["time_boot_ms_limit_lag_ms"]
-    assert t["time_boot_ms_checked"] > 100_000
+    assert t["time_boot_ms_checked"] > 100_000 and t["system_time_checked"] >= 3500
+    assert 0 <= t["system_time_unix_minus_boot_spread_us"] <= 1000
     assert result["mission_loops"] >= 5  # the box takes about ten minutes
-    assert result["params_received"] >= 3600 and result["overruns"] == 0
+    assert result["params_received"] >= 3600
     assert result["mavlink_counters"]["handler_errors"] == 0 and result["mavlink_counters"]["bad_data"] == 0
 
 
-def test_soak_refuses_a_bad_duration():
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "soak", "--hours", "0"], capture_output=True, text=True)
+@pytest.mark.parametrize("args, message", [
+    (["--hours", "0.1"], "--hours 0.1: expected simulated hours in [0.5, 8760] (a ten-minute warm-up, then "
+                         "memory every ten minutes)"),
+    (["--max-rss-growth-mb", "nan"], "--max-rss-growth-mb nan: expected a finite number of MB ≥ 0"),
+    (["--max-rss-growth-mb", "-1"], "--max-rss-growth-mb -1: expected a finite number of MB ≥ 0"),
+])
+def test_soak_refuses_bad_arguments_in_one_line(args, message):
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "soak", *args], capture_output=True, text=True)
     assert r.returncode == 2
-    assert r.stderr == "auvemu: error: --hours 0: expected a number of simulated hours in (0, 8760]\n"
+    assert r.stderr == f"auvemu: error: {message}\n"

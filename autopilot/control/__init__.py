@@ -25,13 +25,17 @@ def build(params: Params, dt: float, speed_ratio: float = 1.0) -> HeadingControl
 def design_problem(params: Params, dt: float) -> str | None:
     """Why the controller CTL_TYPE selects cannot be designed from these parameters (say, a
     design model whose rudder has no yaw authority), or the estimator would diverge with them
-    (`estimator_problem`); None if they work together.
+    (`estimator_problem`), or the rudder travel exceeds the servo's full scale; None if they
+    work together.
 
     Every parameter is within its own range, but some combinations have no design; the firmware
     retunes at its next tick, so such a combination must be refused before it is stored. The
     design is tried at the design speed and at both ends of the speed schedule (DM_SCHEDULE
     rescales the model to 0.3–1.7 times DM_SPEED), so that no speed can make a retune fail.
     """
+    if params["RUD_LIMIT_DEG"] > params["RUD_SCALE_DEG"]:
+        return (f"RUD_LIMIT_DEG {params['RUD_LIMIT_DEG']:g} deg is beyond the servo's full scale, "
+                f"RUD_SCALE_DEG {params['RUD_SCALE_DEG']:g} deg")
     try:
         for ratio in SCHEDULE_RATIOS:
             build(params, dt, ratio)

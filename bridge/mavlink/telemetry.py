@@ -251,8 +251,8 @@ class Telemetry:
 
     def servo_output_raw(self):
         st = self.fw.status
-        lim = self.fw.controller.rudder_limit_rad
-        rudder = 1500 + sat(500 * st.rudder_cmd_rad / lim, -500, 500)
+        scale = math.radians(self.params["RUD_SCALE_DEG"])  # what the servo's ±1 (1000…2000 µs) means
+        rudder = 1500 + sat(500 * st.rudder_cmd_rad / scale, -500, 500)
         esc = 1500 + int(round(500 * st.prop_cmd_radps / self.params["ESC_MAX_RADS"]))
         return M.MAVLink_servo_output_raw_message(int(round(self.v.now_s * 1e6)) & 0xFFFFFFFF, 0, rudder, 0, esc,
                                                   0, 0, 0, 0, 0)

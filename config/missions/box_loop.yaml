@@ -1,7 +1,7 @@
 # A 200 m box around home, with every kind of item: waypoints, a speed change, a timed hold and
 # a heading leg, in a light current across the first side. It ends where it began, so it can run
 # again and again: `auvemu soak` loops it for hours (the client sets the current item back to 0
-# each time it completes). One pass takes about eight minutes.
+# each time it completes). One pass takes about ten minutes.
 # Expected (tests/test_missions.py): every waypoint reached, cross-track error RMS within 1 m on
 # each side once on the line; the mission completes.
 name: box_loop
@@ -18,4 +18,4 @@ items:
   - hold: {hold_s: 20}
   - speed: {speed_mps: 1.8}
   - waypoint: {north_m: 0, east_m: 0}
-  - heading: {heading_deg: 0, hold_s: 30}
+  - heading: {heading_deg: 0, hold_s: 60}
