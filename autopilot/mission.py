@@ -223,7 +223,7 @@ class MissionExecutor:
             self.last_heading_rad = est.psi
         if self.finished and not self._said_done:
             self._said_done = True
-            fw.event(now_s, "info", f"Mission complete: holding heading {math.degrees(self.last_heading_rad) % 360:.1f}°")
+            fw.event(now_s, "info", f"Mission complete: holding heading {round(math.degrees(self.last_heading_rad), 1) % 360:.1f}°")
         return self.last_heading_rad
 
 

@@ -221,8 +221,8 @@ def _status_line(emu) -> str:
     fw = emu.firmware
     st = fw.status
     est = st.est
-    hdg = f"{math.degrees(est.psi) % 360:05.1f}°" if est is not None and est.valid else "  ---  "
-    sp = "  ---  " if st.setpoint_rad is None else f"{math.degrees(st.setpoint_rad) % 360:05.1f}°"
+    hdg = f"{round(math.degrees(est.psi), 1) % 360:05.1f}°" if est is not None and est.valid else "  ---  "
+    sp = "  ---  " if st.setpoint_rad is None else f"{round(math.degrees(st.setpoint_rad), 1) % 360:05.1f}°"
     sched = emu.sim.scheduler
     jitter = sched.tick_period_error.percentile(99) * 1e3
     loop = f"{sched.base_rate_hz} Hz {'ok' if not sched.overruns else f'{sched.overruns} overruns'}"
