@@ -82,7 +82,7 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
 
 def cmd_mission(args) -> int:
     from bridge import config
-    from bridge.report import plot_run, summary_lines, write_csv
+    from bridge.report import summary_lines, write_csv
     from bridge.runner import run_mission
 
     if args.file == "convert":
@@ -92,19 +92,16 @@ def cmd_mission(args) -> int:
     if args.extra:
         raise UsageError(f"mission: unexpected arguments {' '.join(args.extra)}")
 
-    cfg = config.load(config=args.config, mission=_mission_path(args.file), overrides=_overrides(args))
+    path = _mission_path(args.file)
+    cfg = config.load(config=args.config, mission=path, overrides=_overrides(args))
+    if not cfg.mission.items and cfg.duration_s is None:
+        raise UsageError(f"{path}: items: the mission has no items and no duration_s, so there is nothing to run; "
+                         "expected at least one heading, waypoint, speed or hold item, or duration_s")
     run = run_mission(cfg, can_log=args.can_log, bus=_bus(args))
     if args.log:
         write_csv(args.log, run.sim.recorder.rows)
     if args.plot:
-        wps = run.report.get("waypoints")
-        if wps:
-            for w in wps:
-                w["default_radius_m"] = run.sim.params["GUID_WP_RADIUS"]
-        plot_run(args.plot, run.columns, f"{cfg.name}: {run.report['controller']} on {cfg.plant_name}", wps,
-                 (cfg.initial.north_m, cfg.initial.east_m))
-        for w in wps or []:
-            w.pop("default_radius_m")
+        _plot_report(args.plot, run.report, run.sim, cfg)
     if args.json:
         print(json.dumps(run.report, allow_nan=False))
     else:
@@ -115,6 +112,15 @@ def cmd_mission(args) -> int:
             if path:
                 print(f"{label:<11} {path}")
     return 0
+
+
+def _plot_report(path: str, report: dict, sim, cfg) -> None:
+    """The run's time plots (and its track, with waypoints) as `auvemu mission --plot` draws them."""
+    from bridge.report import plot_run
+
+    wps = [dict(w, default_radius_m=sim.params["GUID_WP_RADIUS"]) for w in report.get("waypoints") or []]
+    plot_run(path, sim.recorder.columns(), f"{cfg.name}: {report['controller']} on {cfg.plant_name}", wps or None,
+             (cfg.initial.north_m, cfg.initial.east_m))
 
 
 COMPARE_SET = (
@@ -235,6 +241,18 @@ def _status_line(emu) -> str:
 
 
 def cmd_run(args) -> int:
+    import contextlib
+
+    if (args.json or args.plot) and not args.mission:
+        raise UsageError(f"{'--json' if args.json else '--plot'} reports on a mission: give --mission FILE too")
+    real_stdout = sys.stdout
+    if not args.json:
+        return _run_vehicle(args, real_stdout)
+    with contextlib.redirect_stdout(sys.stderr):  # stdout carries the report alone
+        return _run_vehicle(args, real_stdout)
+
+
+def _run_vehicle(args, real_stdout) -> int:
     import signal
 
     from autopilot.scheduler import Task, rate_at_most
@@ -287,7 +305,14 @@ def cmd_run(args) -> int:
         from bridge.runner import mission_report
 
         report, _ = mission_report(emu.sim, emu.cfg)
-        print("\n".join(summary_lines(report)))
+        if args.plot:
+            _plot_report(args.plot, report, emu.sim, emu.cfg)
+        if args.json:
+            print(json.dumps(report, allow_nan=False), file=real_stdout, flush=True)
+        else:
+            print("\n".join(summary_lines(report)))
+            if args.plot:
+                print(f"{'plot':<11} {args.plot}")
     return 0
 
 
@@ -481,6 +506,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--signing-passphrase", metavar="TEXT",
                    help="MAVLink 2 signing: the key is SHA-256 of this (MAVProxy: signing key TEXT)")
     r.add_argument("--quiet", action="store_true", help="no status lines")
+    r.add_argument("--json", action="store_true",
+                   help="with --mission: print the mission report as one JSON object (status lines go to stderr)")
+    r.add_argument("--plot", metavar="PNG", help="with --mission: write the run's time and track plots at the end")
     _can_options(r)
     r.set_defaults(func=cmd_run)
     return ap

@@ -1,6 +1,7 @@
 """Configuration and mission files: YAML in, one validated, typed `SimConfig` out.
 
-Every file is parsed with `yaml.safe_load` and checked once, at load, against the schema below
+Every file is parsed with a safe YAML loader (`StrictLoader`: a key given twice in one mapping is
+an error, and `1e3` is a number as in YAML 1.2, not a string) and checked once, at load, against the schema below
 (simulation side) and the firmware's parameter table (`autopilot:` section). Any problem is one
 `ConfigError` line naming the file, the key path, the value and what is allowed; an unknown key is
 an error. Layers, later ones winning: the embedded defaults (the NPS AUV II, `hosmc`, 50 Hz),
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -325,6 +327,41 @@ class SimConfig:
 # ---------------------------------------------------------------------------------------------
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    def __init__(self, key: Any, mark: Any) -> None:
+        super().__init__(f"key {key!r} is given twice in one mapping; each key may appear once")
+        self.problem = str(self)
+        self.problem_mark = mark
+
+
+class StrictLoader(yaml.SafeLoader):
+    """`yaml.SafeLoader` that refuses duplicate keys (PyYAML lets the last one win silently) and
+    reads exponent floats without a dot (`1e3`, `2E-4`) as numbers, as YAML 1.2 does."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    duplicate = key in seen
+                    seen.add(key)
+                except TypeError:  # an unhashable key: SafeConstructor reports it
+                    continue
+                if duplicate:
+                    raise DuplicateKeyError(key, key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
+StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"),
+)
+
+
 def read_yaml(path: str | Path) -> dict:
     """Parse one YAML file safely; a ConfigError on an unreadable file or a syntax error."""
     p = Path(path)
@@ -333,7 +370,10 @@ def read_yaml(path: str | Path) -> dict:
     except TextFileError as e:
         raise ConfigError(str(e)) from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=StrictLoader)  # noqa: S506 -- a SafeLoader subclass
+    except DuplicateKeyError as e:
+        mark = e.problem_mark
+        raise ConfigError(f"{p}: line {mark.line + 1}, column {mark.column + 1}: {one_line(e.problem)}") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -68,7 +68,7 @@ def leg_metrics(
     tv = float(np.abs(np.diff(np.concatenate(([start_rudder], rudder_deg)))).sum())
     window = t >= t[-1] - SSE_WINDOW_S + 1e-9
     out = {
-        "heading_deg": float(setpoint_deg),
+        "heading_deg": round(float(setpoint_deg), 9),  # 2.0, not 2.0000000000000027 from radians
         "step_deg": step,
         "duration_s": float(t[-1] - t[0] + 1.0 / rate_hz),
         "settling_time_2pct_s": None,

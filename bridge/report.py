@@ -42,9 +42,11 @@ def summary_lines(report: dict) -> list[str]:
         "leg  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
     ]
     for i, m in enumerate(report["legs"], 1):
+        # a leg without a step (overshoot None) has no relative metrics: "-", not "never"
+        fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
         lines.append(
-            f"{i:>3}  {m['heading_deg']:>6.1f}°  {_fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
-            f"{_fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {_fmt(m['overshoot_pct'], ' %', 2):>9}  "
+            f"{i:>3}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
+            f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {fmt(m['overshoot_pct'], ' %', 2):>9}  "
             f"{m['steady_state_error_deg']:>8.4f}°  {m['rudder_total_variation_deg']:>8.2f}°  "
             f"{m['rudder_max_deg']:>9.2f}°  {100 * m['rudder_hf_power_share']:>6.2f} %"
         )
@@ -131,8 +133,11 @@ def _pyplot():
 
 def _save(fig, path: str | Path) -> None:
     p = Path(path)
+    fmt = p.suffix[1:].lower()
+    if fmt not in fig.canvas.get_supported_filetypes():
+        fmt = "png"  # written at exactly the path given (matplotlib would append .png)
     try:
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=110, format=fmt)
     except OSError as e:
         raise OutputError(f"{p}: cannot write the plot: {e.strerror or e}") from None
 

@@ -195,12 +195,12 @@ class Simulation:
         self.rate_hz = int(self.params["LOOP_RATE_HZ"])
         self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
         self.bus_spec = bus or cfg.bus
+        if can_log and self.bus_spec.in_memory:  # refused before the log file is created
+            raise BusSpecError("--can-log needs a CAN bus; the memory bus has no frames")
         self.frame_log = FrameLog(can_log) if can_log else None
         self._ports: list = []
         ap_id = int(self.params["CAN_NODE_ID"])
         if self.bus_spec.in_memory:
-            if self.frame_log:
-                raise BusSpecError("--can-log needs a CAN bus; the memory bus has no frames")
             mem = MemoryBus()
             fw_port, board_port = mem.endpoint(ap_id), mem.endpoint(None)
             self.layers = ("core",)

@@ -155,3 +155,67 @@ def test_run_at_a_loop_rate_that_ten_does_not_divide(tmp_path, rate):
                "--mavlink", "udpout:127.0.0.1:9", "--log-dir", tmp_path)
     assert "auvemu: stopped at 12.0 s" in r.stdout and r.stderr == ""
     assert "rudder node 20 OK" in r.stdout  # the console printed the firmware's messages
+
+
+def test_run_mission_json_and_plot(tmp_path):
+    """`auvemu run --mission` reports like `auvemu mission` (issue 5): --json puts the report alone
+    on stdout (status lines go to stderr), --plot writes the time and track plots."""
+    png = tmp_path / "run.png"
+    r = auvemu("run", "--mission", MISSIONS / "paper_step.yaml", "--start", "--lockstep", "--duration", "61",
+               "--params", "none", "--mission-store", "none", "--mavlink", "udpout:127.0.0.1:9", "--json",
+               "--plot", png)
+    report = json.loads(r.stdout)  # exactly one JSON document
+    assert report["mission"] == "paper_step" and set(report["legs"][0]) == LEG_KEYS
+    assert report["legs"][0]["heading_deg"] == 2.0  # rounded, not 2.0000000000000027
+    assert report["legs"][0]["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.5)
+    assert "auvemu: stopped at 61.0 s" in r.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("flag", [["--json"], ["--plot", "x.png"]])
+def test_run_report_options_need_a_mission(flag):
+    r = auvemu("run", "--lockstep", "--duration", "1", "--params", "none", *flag, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: {flag[0]} reports on a mission: give --mission FILE too\n"
+
+
+def test_plot_without_a_suffix_is_written_where_asked(tmp_path):
+    """matplotlib appends .png to a name without a suffix; the report said the name as given."""
+    out = tmp_path / "figure"
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--plot", out)
+    assert out.read_bytes()[:4] == b"\x89PNG" and not (tmp_path / "figure.png").exists()
+    assert f"plot        {out}" in r.stdout
+
+
+@pytest.mark.parametrize("text", ["name: empty\n", "name: empty\nitems: []\n"])
+def test_a_mission_with_nothing_to_run_is_refused(tmp_path, text):
+    f = tmp_path / "empty.yaml"
+    f.write_text(text)
+    r = auvemu("mission", f, check=False)
+    assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
+    assert r.stderr.startswith(f"auvemu: error: {f}: items: the mission has no items and no duration_s")
+
+
+def test_a_mission_with_only_a_duration_runs(tmp_path):
+    f = tmp_path / "drift.yaml"
+    f.write_text("name: drift\nduration_s: 5\n")
+    report = json.loads(auvemu("mission", f, "--json").stdout)
+    assert report["sim_time_s"] == pytest.approx(5.0) and report["legs"] == []
+
+
+def test_can_log_on_the_memory_bus_is_refused_before_the_file_is_made(tmp_path):
+    log = tmp_path / "frames.log"
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--can", "memory", "--can-log", log, check=False)
+    assert r.returncode == 2
+    assert r.stderr == "auvemu: error: --can-log needs a CAN bus; the memory bus has no frames\n"
+    assert not log.exists()
+
+
+def test_a_leg_without_a_step_shows_dashes_not_never(tmp_path):
+    f = tmp_path / "hold.yaml"
+    f.write_text("name: hold\ninitial: {heading_deg: 30}\nitems:\n  - heading: {heading_deg: 30, hold_s: 20}\n")
+    r = auvemu("mission", f)
+    row = next(line for line in r.stdout.splitlines() if line.startswith("  1 "))
+    assert "never" not in row and row.split()[2:5] == ["-", "-", "-"]
+    leg = json.loads(auvemu("mission", f, "--json").stdout)["legs"][0]
+    assert leg["settling_time_2pct_s"] is None and leg["overshoot_pct"] is None

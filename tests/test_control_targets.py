@@ -5,10 +5,13 @@ known behaviour of its printed laws listed in DESIGN.md."""
 from __future__ import annotations
 
 import itertools
+import math
+
+import numpy as np
 
 import pytest
 
-from conftest import DEFAULT_RUDDER, leg
+from conftest import DEFAULT_RUDDER, PAPER_STEP, leg, run
 from plant.nps_auv2 import NPS_YAW_INERTIA_KGM2
 
 RATES = (50, 100)
@@ -43,13 +46,26 @@ def test_smc_paper_chatters(rate):
     assert per_100s == pytest.approx(6e5 * rate / 100, rel=0.05)
 
 
-@pytest.mark.parametrize("rate, short_deg", [(100, 0.17), (20, 1.0)])
-def test_hosmc_paper_sign_dead_zone(rate, short_deg):
-    """The printed second-order law with sign() stalls short of the setpoint: a discretisation dead
-    zone of about 0.17° at 100 Hz that grows to about 1° at 20 Hz (DESIGN.md). Pinned, not hidden."""
-    m = leg(autopilot__controller="hosmc_paper", autopilot__hosmc_paper__switching="sign", autopilot__rate_hz=rate)
+@pytest.mark.parametrize("rate, past_deg", [(100, 0.1654), (20, 0.95)])
+def test_hosmc_paper_sign_ends_in_a_limit_cycle_past_the_setpoint(rate, past_deg):
+    """The printed second-order law with sign(): in a discrete loop δ̇ = ±K′ switches every tick,
+    and the loop falls into a period-2 cycle (the rudder alternating ±0.2°) whose mean surface s
+    is not zero, so the heading stays off the setpoint. Measured, it is *past* the setpoint in the
+    direction of the step (+0.165° at 100 Hz, +0.95° at 20 Hz for the 2° step), where DESIGN.md
+    says "short"; the size depends on the approach (a 10° step ends 0.04° past at 100 Hz)."""
+    r = run(PAPER_STEP, autopilot__controller="hosmc_paper", autopilot__hosmc_paper__switching="sign",
+            autopilot__rate_hz=rate)
+    m = r.legs[0]
     assert m["settling_time_2pct_s"] is None
-    assert m["steady_state_error_deg"] == pytest.approx(short_deg, rel=0.15)
+    assert m["steady_state_error_deg"] == pytest.approx(past_deg, rel=0.05)
+    assert m["overshoot_pct"] == pytest.approx(100 * past_deg / 2.0, rel=0.05)
+    cols = r.columns
+    last = slice(-2 * rate, None)  # the last two seconds
+    rudder, s = cols["rudder_cmd_deg"][last], cols["s"][last]
+    assert all(a * b < 0 for a, b in zip(rudder[:-1], rudder[1:]))  # alternates every tick
+    assert rudder[::2] == pytest.approx(rudder[0], abs=1e-3) and rudder[1::2] == pytest.approx(rudder[1], abs=1e-3)
+    # the heading offset is the mean surface (v and r average to zero on the cycle)
+    assert math.degrees(float(np.mean(s))) == pytest.approx(m["steady_state_error_deg"], rel=0.02)
 
 
 @pytest.mark.parametrize("rate", RATES)

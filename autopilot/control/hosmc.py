@@ -9,8 +9,11 @@ the rudder its integral, so δ is continuous — and adds three things:
    ψ_r, r_r, v_r and the feedforward rudder δ_r and rate δ̇_r;
 2. integral action: the error state is z = (ṽ, r̃, ψ̃, ∫ψ̃) with x̃ = x − x_r, so a constant yaw
    disturbance or model error leaves no steady heading error;
-3. a sliding surface s = hᵀz placed by Ackermann's formula (`design.surface_from_poles`) so that
-   the sliding motion has a triple pole at −HSM_POLE.
+3. a sliding surface s = hᵀz with h = (0, 1, 2λ, λ²), λ = HSM_POLE (`yaw_surface`): on s = 0 the
+   heading error obeys ψ̃̈ + 2λ ψ̃̇ + λ² ψ̃ = 0, a double pole at −λ, and the sway error ṽ (absent
+   from s) follows its own stable dynamics driven by r̃; the firmware knows ṽ only through
+   the design-model estimate. (`design.surface_from_poles` places all sliding poles by
+   Ackermann's formula instead, weighting ṽ too; this controller does not use it.)
 
 With s_c = ṡ + β s and the augmented model (A_z, B_z), the second-order law is
 

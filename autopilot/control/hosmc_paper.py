@@ -10,9 +10,11 @@ With the paper's model, h = (0.15, 1.65, 1) and β = 0.25 the gains are the prin
 surface parameters by `design.hosmc`, so a retuned model or surface stays consistent. The
 derivatives ẋ = (v̇, ṙ, r) come from the firmware's estimate (design model, measured rudder).
 
-With `sign` (as printed) and a discrete loop, δ̇ switches by ±K′ each tick; near the setpoint the
-switching averages out before ψ arrives and the heading stalls short of it (about 0.17° at
-100 Hz for a 2° step). `sat` uses the boundary layer sat(s_c/Φ) and converges.
+With `sign` (as printed) and a discrete loop, δ̇ switches by ±K′ each tick; the loop falls into a
+period-2 cycle (the rudder alternating about ±0.2°) whose mean surface s is not zero, and the
+heading stays off the setpoint: 0.165° past it for the paper's 2° step at 100 Hz, 0.95° at
+20 Hz (DESIGN.md calls it "short"; measured, it is past, in the direction of the step).
+`sat` uses the boundary layer sat(s_c/Φ) and converges.
 """
 
 from __future__ import annotations

@@ -1,0 +1,61 @@
+"""How YAML text becomes values, before the schema sees it: a key given twice is an error (PyYAML
+alone lets the last one win silently), and exponent numbers without a dot (`1e3`) are numbers, as
+in YAML 1.2 (PyYAML's YAML 1.1 resolver reads them as strings)."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from bridge import config
+from bridge.config import ConfigError, StrictLoader
+
+
+def load_error(path) -> str:
+    with pytest.raises(ConfigError) as e:
+        config.load(mission=path)
+    msg = str(e.value)
+    assert "\n" not in msg
+    return msg
+
+
+def test_duplicate_key_names_the_file_line_and_key(tmp_yaml):
+    p = tmp_yaml("plant:\n  rudder:\n    limit_deg: 25\n    limit_deg: 15\n")
+    msg = load_error(p)
+    assert msg == f"{p}: line 4, column 5: key 'limit_deg' is given twice in one mapping; each key may appear once"
+
+
+def test_duplicate_top_level_section(tmp_yaml):
+    p = tmp_yaml("plant: {model: linear}\nplant: {model: nps_auv2}\n")
+    assert "line 2, column 1: key 'plant' is given twice" in load_error(p)
+
+
+def test_same_key_in_different_mappings_is_fine(tmp_yaml):
+    p = tmp_yaml("items:\n  - heading: {heading_deg: 10, hold_s: 1e1}\n  - heading: {heading_deg: 20, hold_s: 30}\n")
+    legs = config.load(mission=p).mission.items
+    assert [(leg.hold_s) for leg in legs] == [10.0, 30.0]
+
+
+@pytest.mark.parametrize(
+    "text, value",
+    [("1e3", 1000.0), ("-2E-4", -2e-4), ("1.5e+3", 1500.0), (".5e3", 500.0), ("2_0e1", 200.0)],
+)
+def test_exponent_numbers_are_floats(text, value):
+    assert yaml.load(f"a: {text}\n", Loader=StrictLoader) == {"a": value}
+    assert isinstance(yaml.safe_load(f"a: {text}\n")["a"], str) or text == "1.5e+3"  # what plain PyYAML does
+
+
+@pytest.mark.parametrize("text", ["'1e3'", "1e", "e3", "1e3x", "0x1e3"])
+def test_strings_that_only_look_like_exponents_stay_what_they_were(text):
+    assert yaml.load(f"a: {text}\n", Loader=StrictLoader) == yaml.safe_load(f"a: {text}\n")
+
+
+def test_exponent_value_reaches_the_schema_as_a_number(tmp_yaml):
+    p = tmp_yaml("plant:\n  rudder:\n    lag_s: 2e-1\n")
+    assert config.load(mission=p).plant.rudder.lag_s == pytest.approx(0.2)
+
+
+def test_plain_safe_loader_is_not_changed():
+    config.read_yaml  # the module is imported: its resolver must not leak into yaml.SafeLoader
+    assert yaml.safe_load("a: 1e3\n") == {"a": "1e3"}
+    assert yaml.safe_load("a: 1\na: 2\n") == {"a": 2}
