@@ -243,12 +243,51 @@ BY_NAME: dict[str, ParamDef] = {p.name: p for p in PARAMS}
 BY_YAML: dict[str, ParamDef] = {p.yaml: p for p in PARAMS}
 
 
+NODE_ID_PARAMS = ("CAN_NODE_ID", "CAN_SERVO_ID", "CAN_ESC_ID", "CAN_NAV_ID")  # one bus: each its own
+
+
+def node_id_clash(values) -> tuple[str, str, int] | None:
+    """The first two node-ID parameters in `values` (a Params or a mapping of parameter names)
+    with the same node ID, and that ID; None if every node has its own. Missing names are skipped."""
+    seen: dict[int, str] = {}
+    for name in NODE_ID_PARAMS:
+        if name not in values:
+            continue
+        node = int(values[name])
+        if node in seen:
+            return seen[node], name, node
+        seen[node] = name
+    return None
+
+
+def node_id_problem(values) -> str | None:
+    """Why these node IDs cannot share one bus (two nodes with the same ID), or None."""
+    clash = node_id_clash(values)
+    if clash is None:
+        return None
+    a, b, node = clash
+    return (f"{a} (autopilot.{BY_NAME[a].yaml}) and {b} (autopilot.{BY_NAME[b].yaml}) are both {node}; "
+            "every node on the bus needs its own node ID")
+
+
 class ParamError(ValueError):
-    """A refused parameter write: unknown name, wrong type, out of range, NaN, or read-only."""
+    """A refused parameter write: unknown name, wrong type, out of range, NaN, or read-only.
+
+    `reason` says which: "unknown", "readonly", "value" (type, range, NaN) or "joint" (the value is
+    fine on its own but not with the other parameters)."""
+
+    def __init__(self, message: str, reason: str = "value") -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class Params:
-    """Current parameter values, in table order (the index is stable for a given firmware)."""
+    """Current parameter values, in table order (the index is stable for a given firmware).
+
+    The values given at construction are the ones the firmware starts with: a parameter that
+    takes effect at the next start (`reboot_required`) keeps its value from then in `active`,
+    while a write changes only the value stored for the next start. Read-only parameters never
+    change: they keep their table value whatever is written or loaded."""
 
     def __init__(self, table: Iterable[ParamDef] = PARAMS, values: Mapping[str, float | int] | None = None) -> None:
         self.table: tuple[ParamDef, ...] = tuple(table)
@@ -261,6 +300,19 @@ class Params:
         self.check: Callable[["Params"], str | None] | None = None
         for name, value in (values or {}).items():
             self.set(name, value, allow_readonly=True)
+        self._boot = {p.name: self._values[p.name] for p in self.table if p.reboot_required}
+
+    def active(self, name: str) -> float | int:
+        """The value in effect now: for a parameter that takes effect at the next start, the one
+        it started with (a write since is pending); for any other, the current value."""
+        return self._boot[name] if name in self._boot else self[name]
+
+    def with_values(self, values: Mapping[str, float | int]) -> "Params":
+        """A copy with `values` set unchecked (for trying a change): the same values in effect
+        (`active`), no joint check installed."""
+        trial = Params(self.table, {**self._values, **values})
+        trial._boot = dict(self._boot)
+        return trial
 
     def __getitem__(self, name: str) -> float | int:
         return self._values[name]
@@ -275,7 +327,7 @@ class Params:
         try:
             return self._defs[name]
         except KeyError:
-            raise ParamError(f"parameter {_shown(name)} does not exist") from None
+            raise ParamError(f"parameter {_shown(name)} does not exist", "unknown") from None
 
     def index(self, name: str) -> int:
         return self.table.index(self.definition(name))
@@ -287,21 +339,28 @@ class Params:
         return dict(self.items())
 
     def set(self, name: str, value, *, allow_readonly: bool = False) -> float | int:
-        """Set a parameter; returns the stored value or raises ParamError (the old value stays)."""
+        """Set a parameter; returns the stored value or raises ParamError (the old value stays).
+
+        A read-only parameter is refused; with `allow_readonly` (a whole parameter set, such as a
+        reset or a file listing every parameter) it is accepted at its own value only."""
         p = self.definition(name)
         if p.readonly and not allow_readonly:
-            raise ParamError(f"parameter {name} is read-only")
+            raise ParamError(f"parameter {name} is read-only", "readonly")
         try:
             x = p.coerce(value)
         except ValueError as e:
             raise ParamError(f"parameter {name}: {e}") from None
+        if p.readonly and x != self._values[name]:
+            raise ParamError(f"parameter {name} is read-only: it stays {p.display(self._values[name])}, "
+                             f"not {p.display(x)}", "readonly")
         if self._values[name] != x:
             old = self._values[name]
             self._values[name] = x
             why = self.check(self) if self.check is not None else None
             if why:
                 self._values[name] = old
-                raise ParamError(f"parameter {name}: {p.display(x)} does not work with the other parameters: {why}")
+                raise ParamError(f"parameter {name}: {p.display(x)} does not work with the other parameters: {why}",
+                                 "joint")
             self.version += 1
         return x
 
@@ -315,7 +374,7 @@ class Params:
                 self.set(name, value, allow_readonly=allow_readonly)
             why = check(self) if check is not None and self._values != before else None
             if why:
-                raise ParamError(f"the new values do not work together: {why}")
+                raise ParamError(f"the new values do not work together: {why}", "joint")
         except ParamError:
             self._values, self.version = before, version
             raise

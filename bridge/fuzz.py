@@ -6,7 +6,8 @@ the same invariants after every input or tick:
 * no exception escapes (a handler that fails is counted by the vehicle as `handler_errors`;
   that too is a failure here);
 * the control loop keeps its rate: the firmware's status tick count advances by exactly one per
-  period of simulated time;
+  period of simulated time, and the control task's timestamp is that period's (it neither
+  skipped nor ran twice nor ran late in a tick);
 * the rudder command is finite and within ±RUD_LIMIT_DEG, and so is what the servo was told;
 * no parameter changes except through a PARAM_SET that an independent oracle predicts valid
   (or SET_MESSAGE_INTERVAL, which writes a stream rate);
@@ -694,7 +695,7 @@ def predicted_param_value(params: Params, name: str, param_value: float, param_t
     except ValueError:
         return None
     if x != params[name]:
-        trial = Params(values={**params.as_dict(), name: x})
+        trial = params.with_values({name: x})  # keeps the values in effect (RUD_SCALE_DEG at boot)
         if design_check(rate_hz)(trial):
             return None
     return x
@@ -1938,6 +1939,8 @@ class _AtherisCampaign:
             if h is not None:
                 h.fill()
                 h.report.wall_time_s = time.perf_counter() - self.start
+                if getattr(h, "emu", None) is not None:  # the vehicle ran from time 0
+                    h.report.sim_time_s = h.emu.now_s
         return summary(self.reports(), time.perf_counter() - self.start)
 
     def one(self, data: bytes) -> None:

@@ -8,7 +8,10 @@ The stored file holds only what a ground station changed (PARAM_SET, `auvemu par
 top of the configuration; it is written atomically (a temporary file in the same directory, fsync,
 rename), so a crash mid-write leaves the previous or the new version, never a mix. Reading is
 strict: a bad line is a one-line error naming the file, the line, the parameter, the value and
-what is allowed.
+what is allowed. Two node-ID parameters with the same node ID are refused the same way. A read-only
+parameter (a file exported with every parameter lists them) is never loaded: at its own value it is
+skipped silently, at another one it is skipped with a one-line warning naming the file, the line and
+the parameter, and the rest of the file is loaded.
 """
 
 from __future__ import annotations
@@ -17,10 +20,11 @@ import errno
 import os
 import secrets
 import stat
+import sys
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import Callable, Iterable, Mapping
 
-from autopilot.params import PARAMS, ParamDef, ParamError, Params
+from autopilot.params import PARAMS, ParamDef, ParamError, Params, node_id_clash
 from bridge.files import TextFileError, read_utf8, show, show_key
 
 try:
@@ -35,6 +39,14 @@ TEMP_PREFIX, TEMP_SUFFIX = ".", ".tmp"  # atomic_write's temporary files: .NAME.
 
 class ParamFileError(ValueError):
     pass
+
+
+Warn = Callable[[str], None]
+
+
+def warn_stderr(text: str) -> None:
+    """The default for a parameter file's warnings: one line on stderr."""
+    print(f"auvemu: warning: {text}", file=sys.stderr)
 
 
 def param_type(p: ParamDef) -> int:
@@ -153,10 +165,13 @@ def render(values: Mapping[str, float | int], fmt: str = "mavproxy", sysid: int 
     return "\n".join(lines) + "\n"
 
 
-def parse(text: str, source: str) -> dict[str, float | int]:
-    """Parameter values from either format; ParamFileError on the first bad line."""
+def parse(text: str, source: str, warn: Warn | None = None) -> dict[str, float | int]:
+    """Parameter values from either format; ParamFileError on the first bad line. Read-only
+    parameters are left out; one set to a value other than its own is reported to `warn`
+    (default: stderr)."""
     params = Params()
     out: dict[str, float | int] = {}
+    lines: dict[str, int] = {}
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
         if not line:
@@ -175,18 +190,31 @@ def parse(text: str, source: str) -> dict[str, float | int]:
         except ValueError:
             raise ParamFileError(f"{source}:{lineno}: {show_key(name)}: {show(value)} is not a number") from None
         try:
-            out[name] = params.set(name, number, allow_readonly=True)
+            x = params.set(name, number, allow_readonly=True)  # read-only: at its own value only
         except ParamError as e:
-            raise ParamFileError(f"{source}:{lineno}: {e}") from None
+            if e.reason != "readonly":
+                raise ParamFileError(f"{source}:{lineno}: {e}") from None
+            (warn or warn_stderr)(f"{source}:{lineno}: {e}; skipped (the other parameters are loaded)")
+            continue
+        if params.definition(name).readonly:
+            continue
+        out[name] = x
+        lines[name] = lineno
+    clash = node_id_clash(out)
+    if clash is not None:
+        a, b, node = clash
+        first, second = sorted((a, b), key=lines.__getitem__)
+        raise ParamFileError(f"{source}:{lines[second]}: {second} {node}: {first} (line {lines[first]}) has that "
+                             "node ID too; every node on the bus needs its own node ID")
     return out
 
 
-def read(path: str | Path) -> dict[str, float | int]:
+def read(path: str | Path, warn: Warn | None = None) -> dict[str, float | int]:
     try:
         text = read_utf8(path, "a parameter file")
     except TextFileError as e:
         raise ParamFileError(str(e)) from None
-    return parse(text, str(path))
+    return parse(text, str(path), warn)
 
 
 def guess_format(path: str | Path) -> str:
@@ -196,15 +224,16 @@ def guess_format(path: str | Path) -> str:
 class ParamStore:
     """The vehicle's stored parameters: what ground stations changed, persisted atomically."""
 
-    def __init__(self, path: str | Path | None) -> None:
+    def __init__(self, path: str | Path | None, warn: Warn | None = None) -> None:
         self.path = Path(path) if path else None
         self.values: dict[str, float | int] = {}
         self.error: str | None = None  # why the last save failed (the vehicle keeps flying)
+        self.warn = warn  # where the file's warnings go (None: stderr; the vehicle: STATUSTEXT)
 
     def load(self) -> dict[str, float | int]:
         if self.path is None or not self.path.exists():
             return {}
-        self.values = read(self.path)
+        self.values = read(self.path, self.warn)
         return dict(self.values)
 
     def remember(self, items: Iterable[tuple[str, float | int]]) -> None:

@@ -172,3 +172,9 @@ def test_cli_prints_one_line_and_exits_2(tmp_yaml):
     assert r.stdout == ""
     assert r.stderr.count("\n") == 1
     assert r.stderr.startswith(f"auvemu: error: {p}: plant.rudder.limit_deg: 90 is out of range")
+
+
+def test_clashing_node_ids_are_refused_naming_both(tmp_yaml):
+    msg = load_error(tmp_yaml("autopilot:\n  can: {servo_node_id: 25, esc_node_id: 25}\n"))
+    assert ("autopilot: the parameters do not work together: CAN_SERVO_ID (autopilot.can.servo_node_id) and "
+            "CAN_ESC_ID (autopilot.can.esc_node_id) are both 25; every node on the bus needs its own node ID") in msg

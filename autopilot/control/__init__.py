@@ -9,7 +9,7 @@ from autopilot.control.design import DesignError
 from autopilot.control.hosmc import Hosmc
 from autopilot.control.hosmc_paper import HosmcPaper
 from autopilot.control.smc_paper import SmcPaper
-from autopilot.params import CONTROLLERS, Params
+from autopilot.params import CONTROLLERS, Params, node_id_problem
 
 SCHEDULE_RATIOS = (1.0, 0.3, 1.7)  # the firmware's speed schedule clamps the ratio to [0.3, 1.7]
 
@@ -25,23 +25,43 @@ def build(params: Params, dt: float, speed_ratio: float = 1.0) -> HeadingControl
 def design_problem(params: Params, dt: float) -> str | None:
     """Why the controller CTL_TYPE selects cannot be designed from these parameters (say, a
     design model whose rudder has no yaw authority), or the estimator would diverge with them
-    (`estimator_problem`), or the rudder travel exceeds the servo's full scale; None if they
-    work together.
+    (`estimator_problem`), or the rudder travel exceeds the servo's full scale
+    (`rudder_problem`), or two bus nodes share a node ID; None if they work together.
 
     Every parameter is within its own range, but some combinations have no design; the firmware
     retunes at its next tick, so such a combination must be refused before it is stored. The
     design is tried at the design speed and at both ends of the speed schedule (DM_SCHEDULE
     rescales the model to 0.3–1.7 times DM_SPEED), so that no speed can make a retune fail.
     """
-    if params["RUD_LIMIT_DEG"] > params["RUD_SCALE_DEG"]:
-        return (f"RUD_LIMIT_DEG {params['RUD_LIMIT_DEG']:g} deg is beyond the servo's full scale, "
-                f"RUD_SCALE_DEG {params['RUD_SCALE_DEG']:g} deg")
+    why = rudder_problem(params) or node_id_problem(params)
+    if why:
+        return why
     try:
         for ratio in SCHEDULE_RATIOS:
             build(params, dt, ratio)
     except DesignError as e:
         return str(e)
     return estimator_problem(params, dt)
+
+
+def rudder_problem(params: Params) -> str | None:
+    """Why RUD_LIMIT_DEG does not fit the servo's full scale RUD_SCALE_DEG, or None.
+
+    RUD_LIMIT_DEG takes effect at the next tick, RUD_SCALE_DEG at the next start: the travel must
+    fit the full scale in effect now (`Params.active`), and also the one stored for the next
+    start, so that the stored values start. To lower the full scale below the travel, lower
+    RUD_LIMIT_DEG first; to raise both, raise RUD_SCALE_DEG, restart, then raise RUD_LIMIT_DEG.
+    """
+    limit = params["RUD_LIMIT_DEG"]
+    active = params.active("RUD_SCALE_DEG")
+    pending = params["RUD_SCALE_DEG"]
+    if limit > active:
+        later = f" (RUD_SCALE_DEG {pending:g} deg takes effect at the next start)" if pending != active else ""
+        return f"RUD_LIMIT_DEG {limit:g} deg is beyond the servo's full scale, RUD_SCALE_DEG {active:g} deg{later}"
+    if limit > pending:
+        return (f"RUD_LIMIT_DEG {limit:g} deg is beyond RUD_SCALE_DEG {pending:g} deg, the servo's full scale "
+                f"from the next start; lower RUD_LIMIT_DEG first")
+    return None
 
 
 def estimator_problem(params: Params, dt: float) -> str | None:
@@ -65,4 +85,5 @@ def estimator_problem(params: Params, dt: float) -> str | None:
     return None
 
 
-__all__ = ["ControlOutput", "HeadingController", "REGISTRY", "build", "design_problem", "estimator_problem"]
+__all__ = ["ControlOutput", "HeadingController", "REGISTRY", "build", "design_problem", "estimator_problem",
+           "rudder_problem"]

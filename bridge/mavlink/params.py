@@ -4,11 +4,17 @@
 * Values go out byte-wise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), as MAVSDK and QGC
   expect of a generic autopilot: REAL32 as is, INT32 with its bytes in the float.
 * PARAM_SET is decoded by the type it arrives with: an integer type byte-wise (MAVSDK, QGC), REAL32
-  by value (MAVProxy sends every parameter as REAL32). It is always answered with PARAM_VALUE,
-  broadcast on every link, carrying the old value when the write is refused (unknown name, wrong
-  type, out of range, NaN, read-only), with a STATUSTEXT saying why.
+  by value (MAVProxy sends every parameter as REAL32). A write to a parameter that exists is
+  always answered with PARAM_VALUE, broadcast on every link, carrying the old value when the
+  write is refused (wrong type, out of range, NaN, read-only, does not work with the others),
+  with a STATUSTEXT saying why. A name that does not exist gets no PARAM_VALUE (there is no value
+  to send), only the STATUSTEXT. Refusal STATUSTEXTs go at most once a second (simulated time)
+  per reason and parameter (`MavlinkVehicle.refusal_text`); every refusal is still counted.
 * Accepted writes reach the firmware at its next tick (it re-reads on a change of `version`)
-  and are stored atomically in the parameter file, so they survive a restart.
+  and are stored atomically in the parameter file, so they survive a restart. `write` is that
+  path for the vehicle's own writes too (SET_MESSAGE_INTERVAL's stream rates).
+* Warnings from loading the parameter file (PREFLIGHT_STORAGE: a read-only parameter skipped)
+  go out as STATUSTEXT.
 * PARAM_REQUEST_LIST answers are spread over ticks, a few per tick, to the asking channel.
 """
 
@@ -79,6 +85,8 @@ class ParamService:
         self.store = store
         self._queue: list[tuple[Channel, int]] = []
         self.refused = 0
+        if store is not None:
+            store.warn = lambda text: self.v.statustext("warning", text)
 
     def handlers(self) -> dict:
         return {
@@ -100,42 +108,59 @@ class ParamService:
         if msg.param_index >= 0:
             index = msg.param_index
             if index >= len(self.params):
-                self.v.statustext("warning", f"PARAM_REQUEST_READ: no parameter at index {index}")
+                self.v.refusal_text(("PARAM_REQUEST_READ", "index", index),
+                                    f"PARAM_REQUEST_READ: no parameter at index {index}")
                 return
         else:
             name = _name(msg.param_id)
             if name not in self.params:
-                self.v.statustext("warning", f"PARAM_REQUEST_READ: no parameter {name!r}")
+                self.v.refusal_text(("PARAM_REQUEST_READ", "unknown", name),
+                                    f"PARAM_REQUEST_READ: no parameter {name!r}")
                 return
             index = self.params.index(name)
         self.v.send(ch, self.value_message(index))
 
     def _on_set(self, ch: Channel, msg, now_s: float) -> None:
         name = _name(msg.param_id)
-        if name not in self.params:
+        if name not in self.params:  # no PARAM_VALUE: there is no value to send (MAVLink)
             self.refused += 1
-            self.v.statustext("warning", f"PARAM_SET {name!r}: no such parameter")
+            self.v.refusal_text(("PARAM_SET", "unknown", name), f"PARAM_SET {name!r}: no such parameter")
             return
         p = self.params.definition(name)
         try:
             number = decode(msg.param_value, msg.param_type)
             if msg.param_type != M.MAV_PARAM_TYPE_REAL32 and not p.integer:
                 raise ValueError(f"{name} is REAL32 (9); got param_type {msg.param_type}")
+        except ValueError as e:
+            self._refuse(name, "type", str(e))
+        else:
             if not p.integer:
                 number = meant(number, p, self.params[name])
-            self.params.set(name, number)
-        except (ParamError, ValueError) as e:
-            self.refused += 1
-            text = str(e).removeprefix(f"parameter {name}: ")
-            self.v.statustext("warning", f"PARAM_SET {name} refused: {text}")
-        else:
-            if self.store is not None:
-                self.store.remember([(name, self.params[name])])
-                if not self.store.save():
-                    self.v.statustext("error", f"Parameter file not saved: {self.store.error}")
-            if p.reboot_required:
-                self.v.statustext("notice", f"{name} takes effect after a restart")
+            try:
+                self.write(name, number, announce=False)
+            except ParamError as e:
+                self._refuse(name, e.reason, str(e))
         self.v.broadcast(self.value_message(self.params.index(name)))
+
+    def write(self, name: str, value, *, announce: bool = True) -> None:
+        """Set `name` as an accepted PARAM_SET does: stored for the next start, said so if it takes
+        effect only then, and (`announce`) its PARAM_VALUE broadcast if it changed. A refused
+        write raises ParamError (the old value stays); saying why is the caller's."""
+        version = self.params.version
+        self.params.set(name, value)
+        if self.store is not None:
+            self.store.remember([(name, self.params[name])])
+            if not self.store.save():
+                self.v.statustext("error", f"Parameter file not saved: {self.store.error}")
+        if self.params.definition(name).reboot_required:
+            self.v.statustext("notice", f"{name} takes effect after a restart")
+        if announce and self.params.version != version:
+            self.v.broadcast(self.value_message(self.params.index(name)))
+
+    def _refuse(self, name: str, reason: str, text: str) -> None:
+        self.refused += 1
+        text = text.removeprefix(f"parameter {name}: ")
+        self.v.refusal_text(("PARAM_SET", reason, name), f"PARAM_SET {name} refused: {text}")
 
     def transmit(self, now_s: float) -> None:
         for _ in range(min(PER_TICK, len(self._queue))):

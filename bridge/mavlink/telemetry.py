@@ -1,9 +1,10 @@
 """Telemetry: the streams ground stations plot, at rates set by parameter or SET_MESSAGE_INTERVAL.
 
 Every stream's rate is its SR_* parameter (Hz, 0 = off); SET_MESSAGE_INTERVAL writes that
-parameter (interval −1: off, 0: the default rate), so the two ways agree and the rate persists
-like any other. Each stream is scheduled in simulated time; a rate above the loop rate is sent
-every tick. All time fields follow simulated time.
+parameter (interval −1: off, 0: the default rate) the way PARAM_SET does (ParamService.write):
+a new value is broadcast as PARAM_VALUE, so ground stations' parameter lists follow, and stored
+in the parameter file like any other, so it persists. Each stream is scheduled in simulated
+time; a rate above the loop rate is sent every tick. All time fields follow simulated time.
 
 What the streams carry is the firmware's own view: its estimate, its setpoint and its commands,
 and its node health in SYS_STATUS (a lost bus node clears its sensor's health bit).
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.params import STREAMS
+from autopilot.params import STREAMS, ParamError
 from bridge.mavlink.dialect import mavlink as M
 
 # SYS_STATUS sensor bits for the bus nodes the firmware depends on
@@ -118,7 +119,10 @@ class Telemetry:
             hz = p.default
         else:
             hz = min(p.max, 1e6 / interval_us)
-        self.params.set(name, hz)
+        try:
+            self.v.params.write(name, hz)
+        except ParamError as e:
+            return str(e)
         self._next.pop(mid, None)
         return None
 

@@ -32,6 +32,8 @@ from bridge.mavlink.links import Channel, Link, open_link
 M = mavlink
 SEVERITY = {"emergency": 0, "alert": 1, "critical": 2, "error": 3, "warning": 4, "notice": 5, "info": 6, "debug": 7}
 STATUSTEXT_CHUNK = 50
+REFUSAL_TEXT_INTERVAL_S = 1.0  # one refusal STATUSTEXT per (reason, subject) per second of simulated time
+REFUSAL_KEYS_MAX = 1024  # refusal keys remembered at most (a flood of distinct names cannot grow it)
 SIGNING_EPOCH_UNIX_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 µs from 2015-01-01
 
 MODE_NAMES = {
@@ -145,6 +147,7 @@ class MavlinkVehicle:
         self.missions = MissionService(self, mission_store)
         self._event_cursor = 0
         self._statustext_id = 0
+        self._refusal_texts: dict[tuple, tuple[float, int]] = {}  # key -> (last sent, repeats held back)
         self._last_mode: tuple[ModeId, bool] | None = None
         self.now_s = 0.0
         self.load_source: Callable[[], float] | None = None  # the loop's busy fraction, from its owner
@@ -316,6 +319,26 @@ class MavlinkVehicle:
         chunks = [data[i:i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
         for i, chunk in enumerate(chunks):
             self.broadcast(M.MAVLink_statustext_message(sev, chunk, self._statustext_id, i))
+
+    def refusal_text(self, key: tuple, text: str, severity: str = "warning") -> bool:
+        """A STATUSTEXT saying why a request was refused, at most one per REFUSAL_TEXT_INTERVAL_S of
+        simulated time for the same `key` (reason, subject): a ground station repeating a bad
+        request must not flood the link. The repeats held back are counted, and the next text
+        that goes says how many. Returns whether this one was sent. (The request itself is still
+        answered every time, by its protocol: PARAM_VALUE, COMMAND_ACK.)"""
+        now = self.now_s
+        last = self._refusal_texts.get(key)
+        if last is not None and 0.0 <= now - last[0] < REFUSAL_TEXT_INTERVAL_S:
+            self._refusal_texts[key] = (last[0], last[1] + 1)
+            return False
+        held = last[1] if last is not None else 0
+        if len(self._refusal_texts) >= REFUSAL_KEYS_MAX:
+            stale = [k for k, (t, _) in self._refusal_texts.items() if now - t >= REFUSAL_TEXT_INTERVAL_S]
+            for k in stale or list(self._refusal_texts)[: REFUSAL_KEYS_MAX // 2]:
+                del self._refusal_texts[k]
+        self._refusal_texts[key] = (now, 0)
+        self.statustext(severity, text if not held else f"{text} (and {held} more like it)")
+        return True
 
     def heartbeat_message(self):
         fw = self.fw

@@ -1,0 +1,221 @@
+"""Parameters across their ways in: PARAM_SET, SET_MESSAGE_INTERVAL, parameter files (import and
+PREFLIGHT_STORAGE load) and configuration: read-only values stay, the rudder travel fits the servo
+in effect, node IDs are unique, and refusals do not flood the link. Simulated time, loopback only."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+
+import pytest
+
+from autopilot.params import ParamError, Params
+from bridge import paramfile
+from bridge.api import Emulator
+from bridge.mavlink.dialect import mavlink as M
+from bridge.sim import design_check
+from bridge.testing import MavClient
+from conftest import ROOT
+
+
+def i2f(x: int) -> float:
+    return struct.unpack("<f", struct.pack("<i", x))[0]
+
+
+def param_values(c: MavClient, name: str) -> list:
+    return [m for m in c.messages("PARAM_VALUE") if m.param_id == name]
+
+
+# ---- 1. read-only parameters keep their values -----------------------------------------------
+
+def test_params_never_change_a_read_only_value_even_when_loading_a_whole_set():
+    p = Params()
+    assert p.set("SYS_PARAM_VER", 1, allow_readonly=True) == 1  # its own value: fine
+    with pytest.raises(ParamError, match=r"SYS_PARAM_VER is read-only: it stays 1, not 7"):
+        p.set("SYS_PARAM_VER", 7, allow_readonly=True)
+    with pytest.raises(ParamError, match="read-only"):
+        p.update({"HSM_BETA": 2.0, "SYS_PARAM_VER": 7}, allow_readonly=True)
+    assert p["SYS_PARAM_VER"] == 1 and p["HSM_BETA"] == 1.0  # all or none
+
+
+def test_param_file_skips_a_changed_read_only_parameter_with_one_line_and_loads_the_rest():
+    warnings: list[str] = []
+    values = paramfile.parse("HSM_BETA 2\nSYS_PARAM_VER 7\nFS_MISSED 5\n", "g.parm", warnings.append)
+    assert values == {"HSM_BETA": 2.0, "FS_MISSED": 5}
+    assert warnings == ["g.parm:2: parameter SYS_PARAM_VER is read-only: it stays 1, not 7; "
+                        "skipped (the other parameters are loaded)"]
+    warnings.clear()
+    assert paramfile.parse("SYS_PARAM_VER 1\nHSM_BETA 2\n", "g.parm", warnings.append) == {"HSM_BETA": 2.0}
+    assert warnings == []  # at its own value (an export of every parameter): silently left out
+
+
+def test_params_import_keeps_read_only_values_and_says_so(tmp_path):
+    src, store = tmp_path / "from_gcs.parm", tmp_path / "vehicle.parm"
+    src.write_text("SYS_PARAM_VER 7\nHSM_BETA 2\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "params", "import", str(src), "--params", str(store)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("\n") == 1 and "SYS_PARAM_VER is read-only" in r.stderr and f"{src}:1" in r.stderr
+    assert paramfile.read(store) == {"HSM_BETA": 2.0}
+
+
+def test_preflight_storage_load_keeps_read_only_values_and_says_so(tmp_path):
+    store = tmp_path / "p.parm"
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        store.write_text("SYS_PARAM_VER 7\nHSM_BETA 1.5\n")
+        c = MavClient(emu)
+        c.mark()
+        assert c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 0).result == M.MAV_RESULT_ACCEPTED
+        c.step(0.1)
+        assert emu.params["SYS_PARAM_VER"] == 1 and emu.params["HSM_BETA"] == 1.5
+        assert any("SYS_PARAM_VER is read-only: it stays 1, not 7" in t for t in c.texts())
+        c.close()
+
+
+# ---- 2. SET_MESSAGE_INTERVAL writes its parameter as PARAM_SET does --------------------------------
+
+def test_set_message_interval_broadcasts_param_value_and_persists(tmp_path):
+    store = tmp_path / "p.parm"
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.mark()
+        ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        v = c.wait("PARAM_VALUE", lambda m: m.param_id == "SR_VFR_HUD")
+        assert v is not None and v.param_value == pytest.approx(10.0)
+        assert v.param_index == emu.params.index("SR_VFR_HUD") and v.param_count == len(emu.params)
+        c.mark()
+        c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)  # no change
+        c.step(0.1)
+        assert param_values(c, "SR_VFR_HUD") == []
+        c.close()
+    assert paramfile.read(store)["SR_VFR_HUD"] == 10.0
+    with Emulator(mavlink=[], params_file=store) as emu:
+        assert emu.params["SR_VFR_HUD"] == 10.0  # survived the restart
+
+
+# ---- 3. refusal STATUSTEXTs are rate-limited, PARAM_VALUE is not -------------------------------
+
+def test_repeated_bad_param_set_gets_every_param_value_but_one_statustext_a_second(mav_client):
+    c = mav_client
+    refused = c.emu.vehicle.params.refused
+    c.mark()
+    for _ in range(10):  # 50 bad writes over 0.2 s of simulated time
+        for _ in range(5):
+            c.mav.param_set_send(1, 1, b"HSM_BETA", 500.0, M.MAV_PARAM_TYPE_REAL32)
+            c.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+        c.step(0.02)
+    c.step(0.1)
+    assert len(param_values(c, "HSM_BETA")) == 50  # the protocol: every PARAM_SET answered
+    assert param_values(c, "NO_SUCH_PARAM") == []  # no value to send for a name that does not exist
+    texts = c.texts()
+    assert len([t for t in texts if "HSM_BETA refused" in t]) == 1
+    assert len([t for t in texts if "NO_SUCH_PARAM" in t]) == 1
+    assert c.emu.vehicle.params.refused == refused + 100  # every refusal still counted
+    c.mav.param_set_send(1, 1, b"HSM_K_SW", 500.0, M.MAV_PARAM_TYPE_REAL32)  # another parameter: its own
+    c.step(0.1)
+    assert len([t for t in c.texts() if "HSM_K_SW refused" in t]) == 1
+    c.step(1.0)
+    c.mark()
+    c.mav.param_set_send(1, 1, b"HSM_BETA", 500.0, M.MAV_PARAM_TYPE_REAL32)
+    c.step(0.1)
+    (again,) = [t for t in c.texts() if "HSM_BETA refused" in t]  # a second later: said again, with the count
+    assert "out of range" in again and "(and 49 more like it)" in again
+
+
+# ---- 4. unknown names: a STATUSTEXT, no PARAM_VALUE (README) ------------------------------------
+
+def test_param_set_of_an_unknown_name_is_answered_by_statustext_only(mav_client):
+    c = mav_client
+    c.mark()
+    c.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+    c.step(0.2)
+    assert c.messages("PARAM_VALUE") == []
+    assert any("'NO_SUCH_PARAM': no such parameter" in t for t in c.texts())
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("### Parameters"):readme.index("### MAVSDK and pymavlink")]
+    assert "a name that does not exist gets no PARAM_VALUE" in " ".join(section.split())
+
+
+# ---- 5. RUD_LIMIT_DEG fits the servo's full scale in effect -------------------------------------
+
+def test_rudder_limit_is_checked_against_the_full_scale_in_effect_not_the_pending_one():
+    p = Params()
+    p.check = design_check(50)
+    p.set("RUD_SCALE_DEG", 40.0)  # takes effect at the next start; until then the servo's ±1 is 20°
+    assert p.active("RUD_SCALE_DEG") == 20.0 and p["RUD_SCALE_DEG"] == 40.0
+    with pytest.raises(ParamError, match=r"RUD_LIMIT_DEG 30 deg is beyond the servo's full scale, RUD_SCALE_DEG "
+                                         r"20 deg \(RUD_SCALE_DEG 40 deg takes effect at the next start\)"):
+        p.set("RUD_LIMIT_DEG", 30.0)
+    assert p["RUD_LIMIT_DEG"] == 20.0
+    after_restart = Params(values=p.as_dict())
+    after_restart.check = design_check(50)
+    assert after_restart.set("RUD_LIMIT_DEG", 30.0) == 30.0
+
+
+def test_full_scale_below_the_rudder_limit_is_refused_so_the_stored_values_start():
+    p = Params()
+    p.check = design_check(50)
+    with pytest.raises(ParamError, match=r"RUD_LIMIT_DEG 20 deg is beyond RUD_SCALE_DEG 10 deg, the servo's full "
+                                         r"scale from the next start; lower RUD_LIMIT_DEG first"):
+        p.set("RUD_SCALE_DEG", 10.0)
+    p.set("RUD_LIMIT_DEG", 10.0)
+    assert p.set("RUD_SCALE_DEG", 10.0) == 10.0
+
+
+def test_param_set_of_rudder_limit_beyond_the_active_scale_is_refused_over_mavlink(mav_client):
+    c = mav_client
+    c.mav.param_set_send(1, 1, b"RUD_SCALE_DEG", 40.0, M.MAV_PARAM_TYPE_REAL32)
+    c.step(0.1)
+    c.mark()
+    c.mav.param_set_send(1, 1, b"RUD_LIMIT_DEG", 30.0, M.MAV_PARAM_TYPE_REAL32)
+    c.step(0.1)
+    assert c.emu.params["RUD_LIMIT_DEG"] == 20.0
+    (v,) = param_values(c, "RUD_LIMIT_DEG")
+    assert v.param_value == 20.0
+    assert any("RUD_LIMIT_DEG refused" in t and "RUD_SCALE_DEG 20 deg" in t for t in c.texts())
+
+
+# ---- 6. node IDs are unique on the bus ------------------------------------------------------------
+
+def test_param_set_of_a_clashing_node_id_is_refused_naming_both(mav_client):
+    c = mav_client
+    c.mark()
+    c.mav.param_set_send(1, 1, b"CAN_ESC_ID", i2f(20), M.MAV_PARAM_TYPE_INT32)  # the servo's
+    c.step(0.1)
+    assert c.emu.params["CAN_ESC_ID"] == 30
+    (v,) = param_values(c, "CAN_ESC_ID")
+    assert struct.unpack("<i", struct.pack("<f", v.param_value))[0] == 30
+    (text,) = [t for t in c.texts() if "CAN_ESC_ID refused" in t]
+    assert "CAN_SERVO_ID (autopilot.can.servo_node_id) and CAN_ESC_ID (autopilot.can.esc_node_id) are both 20" in text
+
+
+def test_param_file_with_clashing_node_ids_is_refused_naming_both_lines():
+    with pytest.raises(paramfile.ParamFileError) as e:
+        paramfile.parse("CAN_SERVO_ID 25\nHSM_BETA 2\nCAN_NAV_ID 25\n", "n.parm")
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg == ("n.parm:3: CAN_NAV_ID 25: CAN_SERVO_ID (line 1) has that node ID too; "
+                   "every node on the bus needs its own node ID")
+    assert paramfile.parse("CAN_SERVO_ID 30\nCAN_ESC_ID 20\n", "swap.parm") == {"CAN_SERVO_ID": 30, "CAN_ESC_ID": 20}
+
+
+def test_stored_node_id_that_clashes_with_the_configuration_is_refused_at_start(tmp_path):
+    store = tmp_path / "p.parm"
+    store.write_text("CAN_NAV_ID 10\n")  # the autopilot's own
+    with pytest.raises(paramfile.ParamFileError, match=r"p\.parm: the stored parameters do not work with the "
+                                                       r"configuration: CAN_NODE_ID .* and CAN_NAV_ID .* are both 10"):
+        Emulator(mavlink=[], params_file=store)
+
+
+def test_a_trial_copy_keeps_the_values_in_effect():
+    """`with_values` is how an oracle tries a write: a fresh Params would take pending values as
+    in effect and accept what the vehicle refuses."""
+    p = Params()
+    p.set("RUD_SCALE_DEG", 40.0)
+    trial = p.with_values({"RUD_LIMIT_DEG": 30.0})
+    assert trial["RUD_LIMIT_DEG"] == 30.0 and p["RUD_LIMIT_DEG"] == 20.0
+    assert "RUD_SCALE_DEG 20 deg" in design_check(50)(trial)
