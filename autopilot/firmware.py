@@ -195,14 +195,26 @@ class Firmware:
             self._mode_before_failsafe = None
 
     def set_mode(self, mode: ModeId, now_s: float) -> str | None:
-        """Switch mode; None on success, else the reason it was refused."""
+        """Switch mode; None on success, else the reason it was refused.
+
+        An accepted mode is in effect when this returns (a heading setpoint may follow at once),
+        from the last tick's estimate. Before the first valid estimate it is entered at the first
+        tick that has one; during a ground-station failsafe it is the mode to return to."""
         m = MODES[mode]
         if not m.user_selectable:
             return f"{mode.name} cannot be selected"
         if mode == ModeId.AUTO and (self.mission_executor is None or not self.mission_executor.mission.items):
             return "no mission loaded"
-        self._pending_mode = mode
-        return None
+        est = self.status.est
+        if self.gcs_failsafe:
+            self._pending_mode = None
+            self._mode_before_failsafe = mode  # taken when the failsafe clears
+            return None
+        if est is None or not est.valid:
+            self._pending_mode = mode
+            return None
+        self._pending_mode = None  # this request supersedes one the firmware had queued
+        return self._enter_mode(mode, est, now_s)
 
     def set_heading(self, heading_rad: float, direction: int = 0, max_rate_radps: float | None = None) -> str | None:
         """A ground station's heading setpoint; None if taken, else why it was refused.
@@ -250,6 +262,10 @@ class Firmware:
         """The pilot's yaw stick in [−1, 1] (MANUAL_CONTROL r / 1000), positive turns clockwise."""
         if math.isfinite(yaw):
             self._manual = (max(-1.0, min(1.0, yaw)), now_s)
+
+    def clear_manual_input(self) -> None:
+        """Forget the pilot's last yaw stick (it was meant for a mode that has ended)."""
+        self._manual = (0.0, -1e9)
 
     def manual_yaw(self, now_s: float) -> float:
         yaw, t = self._manual
@@ -452,16 +468,18 @@ class Firmware:
         elif change is False:
             self.health.set_fault("rudder", None)
 
-    def _enter_mode(self, mode: ModeId, est: Estimate, now_s: float) -> None:
+    def _enter_mode(self, mode: ModeId, est: Estimate, now_s: float) -> str | None:
+        """Enter `mode` now; None if it took over, else the reason it refused (also logged)."""
         refusal = MODES[mode].enter(self, est)
         if refusal:
             self.event(now_s, "warning", f"Mode {mode.name} refused: {refusal}")
-            return
+            return refusal
         if mode != self.mode:
             MODES[self.mode].leave(self, now_s)
             self.event(now_s, "info", f"Mode {mode.name}")
         self.mode = mode
         self._needs_reset = True
+        return None
 
     def _esc_raw(self) -> int:
         """The RawCommand value for the cruise speed: n = U / PROP_ADV_M, scaled to ±8191."""

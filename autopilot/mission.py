@@ -9,7 +9,7 @@ WPL files all convert to and from it (bridge/missionfile.py), one item for one M
                  waypoint (speed changes between them do not count; after a hold or a heading
                  leg, and for the first, from where the vehicle is), until inside the acceptance
                  circle or abeam of the waypoint (or at the wheel-over point for the next line)
-    SpeedChange  MAV_CMD_DO_CHANGE_SPEED: the cruise speed from now on
+    SpeedChange  MAV_CMD_DO_CHANGE_SPEED: the cruise speed from now on (None: no change, MAVLink's −1)
     Hold         MAV_CMD_NAV_LOITER_TIME or MAV_CMD_NAV_DELAY: hold the heading it had, hold_s seconds
 
 The executor runs the mission from its current item; leaving AUTO pauses the item's clock and
@@ -67,7 +67,7 @@ class Waypoint:
 
 @dataclass(frozen=True)
 class SpeedChange:
-    speed_mps: float
+    speed_mps: float | None  # None: no change (MAV_CMD_DO_CHANGE_SPEED's speed −1)
 
 
 @dataclass(frozen=True)
@@ -208,7 +208,7 @@ class MissionExecutor:
                 if not reached(self.los, radius, wo):
                     self.last_heading_rad = sp
                     return sp
-            elif isinstance(item, SpeedChange):
+            elif isinstance(item, SpeedChange) and item.speed_mps is not None:
                 why = fw.set_speed(item.speed_mps, now_s)
                 if why:
                     fw.event(now_s, "warning", f"Item {self.index}: {why}")

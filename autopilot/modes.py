@@ -2,7 +2,8 @@
 
 `run` returns what the mode wants this tick: a heading setpoint for the heading controller, or a
 direct rudder angle (MANUAL). Entering a mode that steers a heading resets the controller from the
-current state (the firmware does this), so a mode change never makes the rudder jump.
+current state (the firmware does this), so a mode change never makes the rudder jump. `enter`
+runs while `fw.mode` is still the mode being left.
 """
 
 from __future__ import annotations
@@ -61,19 +62,30 @@ class Manual(Mode):
     id = ModeId.MANUAL
     steers_heading = False
 
+    def leave(self, fw, now_s):
+        fw.clear_manual_input()  # a stick deflection for the rudder must not turn the next mode's heading
+
     def run(self, fw, est, now_s):
         return Demand(rudder_rad=-fw.manual_yaw(now_s) * fw.controller.rudder_limit_rad)
 
 
+def _hold_on_entry(fw: Firmware, est: Estimate) -> None:
+    """A heading-holding mode's setpoint on entry: the last one, if the mode before steered it;
+    the heading it has now if there is none, or if the mode before did not steer a heading
+    (MANUAL: the old setpoint is stale, the vehicle has turned since)."""
+    if fw.setpoint_rad is None or not MODES[fw.mode].steers_heading:
+        fw.setpoint_rad = est.psi
+
+
 class HeadingHold(Mode):
-    """Holds the heading it had on entry (or the last setpoint, if one was given); the pilot's
-    yaw stick (MANUAL_CONTROL r) turns that heading at up to MAN_YAW_RATE."""
+    """Holds the heading it had on entry (or the last setpoint, if one was given and the mode
+    before steered it; after MANUAL, the heading it has); the pilot's yaw stick (MANUAL_CONTROL r)
+    turns that heading at up to MAN_YAW_RATE."""
 
     id = ModeId.HEADING_HOLD
 
     def enter(self, fw, est):
-        if fw.setpoint_rad is None:
-            fw.setpoint_rad = est.psi
+        _hold_on_entry(fw, est)
         return None
 
     def run(self, fw, est, now_s):
@@ -86,14 +98,14 @@ class HeadingHold(Mode):
 
 
 class Guided(Mode):
-    """Steers the heading setpoints a ground station sends."""
+    """Steers the heading setpoints a ground station sends (until the first, what HEADING_HOLD
+    would hold on entry)."""
 
     id = ModeId.GUIDED
     takes_setpoints = True
 
     def enter(self, fw, est):
-        if fw.setpoint_rad is None:
-            fw.setpoint_rad = est.psi
+        _hold_on_entry(fw, est)
         return None
 
     def run(self, fw, est, now_s):

@@ -229,7 +229,8 @@ ITEM_SCHEMAS = {
         "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
         "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
     },
-    "speed": {"speed_mps": Leaf("float", None, 0.0, 3.0, "m/s")},
+    "speed": {"speed_mps": Leaf("float", None, 0.0, 3.0, "m/s", nullable=True,
+                                doc="null: no change (MAV_CMD_DO_CHANGE_SPEED with speed −1)")},
     "hold": {
         "hold_s": Leaf("float", None, 0.01, 1e6, "s"),
         "command": Leaf("choice", "loiter_time", choices=("loiter_time", "delay"), doc="the MAVLink command"),
@@ -485,7 +486,7 @@ def _check_items(data: Any, source: str) -> list[tuple[str, dict]]:
         values = _check_tree(body, ITEM_SCHEMAS[kind], source, f"{path}.{kind}")
         for k, leaf in ITEM_SCHEMAS[kind].items():
             if k not in values:
-                if leaf.default is None and not leaf.nullable:
+                if leaf.default is None and (not leaf.nullable or (kind, k) == ("speed", "speed_mps")):
                     raise ConfigError(f"{source}: {path}.{kind}.{k}: missing; expected {leaf.allowed()}")
                 values[k] = leaf.default
         if kind == "waypoint":

@@ -721,6 +721,8 @@ class MavOracle:
         self.f = findings
         self.params = vehicle.fw.params
         self.expected = dict(self.params.items())
+        # what a reboot-required parameter is in effect until the next start: its value now
+        self.boot = {d.name: self.expected[d.name] for d in self.params.table if d.reboot_required}
         self.free: set[str] = set()  # stream rates written by SET_MESSAGE_INTERVAL
         self.e = MavExpect()
         self.acks = 0
@@ -764,7 +766,7 @@ class MavOracle:
                 e.not_for_us += 1
             elif kind == "PARAM_SET":
                 name = str(msg.param_id).split("\0", 1)[0].strip()
-                x = predicted_param_value(_Snapshot(self.expected), name, msg.param_value,
+                x = predicted_param_value(_Snapshot(self.expected, self.boot), name, msg.param_value,
                                           msg.param_type, self.v.fw.rate_hz)
                 if x is None:
                     e.param_refused += 1
@@ -850,14 +852,21 @@ class MavOracle:
 class _Snapshot:
     """The oracle's view of the parameters (its expected values) with a Params' interface."""
 
-    def __init__(self, values: dict) -> None:
+    def __init__(self, values: dict, boot: dict) -> None:
         self._values = values
+        self._boot = boot
 
     def __getitem__(self, name):
         return self._values[name]
 
     def as_dict(self) -> dict:
         return dict(self._values)
+
+    def with_values(self, values: dict) -> Params:
+        """A trial set: the expected values with `values`, the boot values in effect."""
+        trial = Params(values={**self._values, **values})
+        trial._boot = dict(self._boot)
+        return trial
 
 
 # ---------------------------------------------------------------------------------------------

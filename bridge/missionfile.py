@@ -10,7 +10,8 @@ mission item:
     waypoint  ⇄  MAV_CMD_NAV_WAYPOINT (16): p2 acceptance radius [m] (0 = GUID_WP_RADIUS), in a
                  global frame (latitude/longitude, z = −depth) or MAV_FRAME_LOCAL_NED (north/east
                  metres about home)
-    speed     ⇄  MAV_CMD_DO_CHANGE_SPEED (178): p2 speed [m/s]
+    speed     ⇄  MAV_CMD_DO_CHANGE_SPEED (178): p2 speed [m/s], or −1 for no change (common.xml;
+                 the model's speed None)
     hold      ⇄  MAV_CMD_NAV_LOITER_TIME (19) or MAV_CMD_NAV_DELAY (93): p1 time [s]
 
 `from_item` validates an item as the mission protocol must: an unknown command is
@@ -40,6 +41,7 @@ COMMAND_FRAMES = (FRAME_MISSION, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_
                   FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_LOCAL_NED)
 MISSION_UNSUPPORTED_FRAME, MISSION_UNSUPPORTED, MISSION_INVALID_PARAM1 = 2, 3, 6  # MAV_MISSION_RESULT
 SPEED_RANGE = (0.0, 3.0)  # m/s, SPD_CRUISE's range
+NO_CHANGE = -1.0  # MAV_CMD_DO_CHANGE_SPEED's speed for "no change"
 # A local waypoint's north and east: MISSION_ITEM_INT carries them as metres × 1e4 in an int32
 # (±214.7 km), so a mission must stay within that to be downloaded as it was uploaded.
 LOCAL_MAX_M = 200_000.0
@@ -97,7 +99,8 @@ def to_item(item: MissionItem) -> RawItem:
         frame = FRAME_GLOBAL if item.altitude_frame == "amsl" else FRAME_GLOBAL_RELATIVE_ALT
         return RawItem(CMD_NAV_WAYPOINT, frame, 0.0, radius, 0.0, math.nan, item.lat_deg, item.lon_deg, _altitude(item))
     if isinstance(item, SpeedChange):
-        return RawItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, 1.0, item.speed_mps, -1.0, 0.0)
+        speed = NO_CHANGE if item.speed_mps is None else item.speed_mps
+        return RawItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, 1.0, speed, -1.0, 0.0)
     if isinstance(item, Hold):
         if item.command == "delay":
             return RawItem(CMD_NAV_DELAY, FRAME_MISSION, item.hold_s, -1.0, -1.0, -1.0)
@@ -150,8 +153,10 @@ def from_item(raw: RawItem) -> MissionItem:
         return HeadingLeg(raw.p1 % 360.0, raw.z or None, raw.p2, int(raw.p3))
     if c == CMD_DO_CHANGE_SPEED:
         lo, hi = SPEED_RANGE
+        if raw.p2 == NO_CHANGE:
+            return SpeedChange(None)
         if not (math.isfinite(raw.p2) and lo <= raw.p2 <= hi):
-            raise _invalid(2, f"{name}: speed {raw.p2!r} m/s: expected {lo:g}..{hi:g}")
+            raise _invalid(2, f"{name}: speed {raw.p2!r} m/s: expected {lo:g}..{hi:g}, or -1 (no change)")
         return SpeedChange(raw.p2)
     if not (math.isfinite(raw.p1) and 0.0 < raw.p1 <= 1e6):
         raise _invalid(1, f"{name}: time {raw.p1!r} s: expected more than 0")

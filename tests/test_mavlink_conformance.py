@@ -189,6 +189,58 @@ def test_a_retransmission_is_answered_again_but_not_acted_on_twice(mav_client):
     assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(math.degrees(est.psi) + 30, abs=0.5)
 
 
+def test_a_command_repeated_after_another_one_is_acted_on_again(mav_client):
+    """Regression: arm, disarm, arm (confirmation 1) was taken for a retransmission of the first arm:
+    ACCEPTED, and the vehicle stayed disarmed. Only a repeat of the latest command is one."""
+    c = mav_client
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
+    assert not c.emu.firmware.armed
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1).result == M.MAV_RESULT_ACCEPTED
+    assert c.emu.firmware.armed
+
+
+def test_a_retransmission_counts_only_within_its_time_window_and_from_its_sender(mav_client):
+    c = mav_client
+    guided_armed(c)
+    psi = math.degrees(c.emu.firmware.setpoint_rad)  # a relative turn adds to the setpoint
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 10, 0, 1, 1).result == M.MAV_RESULT_ACCEPTED
+    c.step(4.0)  # longer than any client waits for an ACK: a new request, not a retransmission
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 10, 0, 1, 1, confirmation=1).result == M.MAV_RESULT_ACCEPTED
+    assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(psi + 20, abs=0.5)
+    other = MavClient(c.emu, sysid=250)
+    try:  # the same command from someone else is theirs: acted on
+        assert other.command(M.MAV_CMD_CONDITION_YAW, 10, 0, 1, 1, confirmation=2).result == M.MAV_RESULT_ACCEPTED
+        assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(psi + 30, abs=0.5)
+        # the first sender's retransmission within the window is still answered, not acted on
+        assert c.command(M.MAV_CMD_CONDITION_YAW, 10, 0, 1, 1, confirmation=2).result == M.MAV_RESULT_ACCEPTED
+        assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(psi + 30, abs=0.5)
+    finally:
+        other.close()
+
+
+def test_mode_arm_and_yaw_back_to_back_in_one_tick(mav_client):
+    """The README's pymavlink example in real time: DO_SET_MODE GUIDED, ARM and CONDITION_YAW sent
+    together reach the vehicle in one tick; the mode counts from its ACK, so the yaw is taken."""
+    c = mav_client
+    since, ticks = len(c.received), c.emu.firmware.status.ticks
+    c.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, int(ModeId.GUIDED), 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, M.MAV_CMD_CONDITION_YAW, 0, 90, 0, 0, 0, 0, 0, 0)
+
+    def acks():
+        return [m for m in c.received[since:] if m.get_type() == "COMMAND_ACK"]
+
+    assert c.emu.step_until(lambda: len(acks()) == 3, 1.0, c.poll)
+    assert c.emu.firmware.status.ticks == ticks + 1  # all three in the same tick
+    assert [(a.command, a.result) for a in acks()] == [
+        (M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_ACCEPTED), (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_CONDITION_YAW, M.MAV_RESULT_ACCEPTED)]
+    fw = c.emu.firmware
+    assert fw.mode == ModeId.GUIDED and fw.armed
+    assert math.degrees(fw.setpoint_rad) == pytest.approx(90.0)
+
+
 def test_bad_parameters_are_denied_with_a_statustext(mav_client):
     c = mav_client
     guided_armed(c)
@@ -599,14 +651,12 @@ def test_several_links_at_once(tmp_path):
 
 
 def test_signing(tmp_path):
-    from pymavlink import mavutil
-
     from bridge.mavlink.vehicle import signing_key
 
     with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "p", signing_passphrase="swordfish") as emu:
         emu.step(0.1)
         unsigned = MavClient(emu)
-        unsigned.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert unsigned.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) is None  # dropped, not answered
         assert not emu.firmware.armed and emu.vehicle.counters.signature_rejected >= 1
         signed = MavClient(emu, sysid=254)
         signed.conn.setup_signing(signing_key("swordfish"), sign_outgoing=True)
@@ -615,11 +665,11 @@ def test_signing(tmp_path):
         assert emu.firmware.armed
         wrong = MavClient(emu, sysid=253)
         wrong.conn.setup_signing(signing_key("not it"), sign_outgoing=True)
-        wrong.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        assert emu.firmware.armed
+        rejected = emu.vehicle.counters.signature_rejected
+        assert wrong.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) is None
+        assert emu.firmware.armed and emu.vehicle.counters.signature_rejected > rejected
         for c in (unsigned, signed, wrong):
             c.close()
-        assert isinstance(mavutil, object)
 
 
 def test_tlog_is_readable_by_mavlogdump(tmp_path):

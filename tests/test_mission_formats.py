@@ -73,9 +73,31 @@ def test_yaml_wpl_yaml_is_lossless(tmp_path_factory, mission):
 
 
 @PROFILE
-@given(items)
+@given(st.one_of(items, st.just(SpeedChange(None))))
 def test_mavlink_items_round_trip(item):
     assert MF.from_item(MF.to_item(item)) == item
+
+
+def test_a_speed_change_of_minus_one_means_no_change(tmp_path):
+    """MAV_CMD_DO_CHANGE_SPEED param2 -1 is "no change" (common.xml): accepted, kept in .plan and
+    WPL files; other negative speeds are still refused."""
+    assert MF.from_item(MF.RawItem(178, 2, 1.0, -1.0, -1.0)) == SpeedChange(None)
+    assert MF.to_item(SpeedChange(None)) == MF.RawItem(178, 2, 1.0, -1.0, -1.0, 0.0)
+    mission = Mission((HeadingLeg(10.0, 5.0), SpeedChange(None), SpeedChange(1.2)))
+    plan, wpl = tmp_path / "a.plan", tmp_path / "a.waypoints"
+    plan.write_text(MF.to_plan(mission, HOME))
+    wpl.write_text(MF.to_wpl(mission))
+    assert MF.read_mission(plan)[0] == MF.read_mission(wpl)[0] == mission
+    yml = tmp_path / "a.yaml"  # YAML holds it as speed_mps: null, and reads it back
+    yml.write_text(MF.to_yaml(mission, HOME))
+    assert "speed_mps: null" in yml.read_text()
+    assert MF.read_mission(yml)[0].items == mission.items
+    missing = tmp_path / "m.yaml"  # null must be said: a speed item without speed_mps is an error
+    missing.write_text("items:\n  - speed: {}\n")
+    with pytest.raises(Exception, match=r"items\[0\]\.speed\.speed_mps: missing"):
+        MF.read_mission(missing)
+    with pytest.raises(MF.ItemError, match=r"speed -2\.0 m/s: expected 0\.\.3, or -1 \(no change\)"):
+        MF.from_item(MF.RawItem(178, 2, 1.0, -2.0))
 
 
 @pytest.mark.parametrize("raw, result, why", [

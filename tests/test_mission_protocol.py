@@ -192,6 +192,68 @@ def test_set_current(vehicle):
     assert c.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 9).result == M.MAV_RESULT_DENIED
 
 
+def test_a_refused_set_current_answers_with_mission_current_unchanged(vehicle):
+    """Mission protocol: a MISSION_SET_CURRENT for an item that does not exist is answered with
+    MISSION_CURRENT (the current item unchanged) and a STATUSTEXT saying why."""
+    emu, c = vehicle
+    upload(c, LAWN)
+    assert c.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 1).result == M.MAV_RESULT_ACCEPTED
+    c.step(0.1)
+    c.mark()
+    assert c.wait("MISSION_CURRENT", timeout_s=1.5) is not None  # the 1 Hz one: the next is 1 s away
+    c.mark()
+    c.mav.mission_set_current_send(1, 1, 9)
+    answer = c.wait("MISSION_CURRENT", timeout_s=0.2)
+    assert answer is not None and (answer.seq, answer.total) == (1, 3)
+    assert emu.firmware.mission_executor.index == 1
+    assert any("MISSION_SET_CURRENT 9 refused: item 9 does not exist" in t for t in c.texts())
+
+
+def test_mission_current_goes_out_when_its_state_changes(vehicle):
+    """MISSION_CURRENT goes out on any change, not only of the item: entering AUTO (item 0 still)
+    makes the mission ACTIVE at once, leaving it PAUSED."""
+    emu, c = vehicle
+    upload(c, [yaw(0, 15, 30), yaw(1, 350, 30)])
+    c.step(0.1)
+    c.mark()
+    first = c.wait("MISSION_CURRENT", timeout_s=1.5)  # the 1 Hz one: the next is 1 s away
+    assert first.mission_state == M.MISSION_STATE_NOT_STARTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    c.mark()
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, int(ModeId.AUTO)).result == M.MAV_RESULT_ACCEPTED
+    active = c.wait("MISSION_CURRENT", timeout_s=0.2)
+    assert active is not None and (active.seq, active.mission_state, active.mission_mode) == (
+        0, M.MISSION_STATE_ACTIVE, 1)
+    c.step(1.5)
+    c.mark()
+    c.wait("MISSION_CURRENT", timeout_s=1.5)
+    c.mark()
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, int(ModeId.GUIDED)).result == M.MAV_RESULT_ACCEPTED
+    paused = c.wait("MISSION_CURRENT", timeout_s=0.2)
+    assert paused is not None and (paused.seq, paused.mission_state, paused.mission_mode) == (
+        0, M.MISSION_STATE_PAUSED, 2)
+    c.mark()
+    c.step(0.5)
+    assert c.messages("MISSION_CURRENT") == []  # nothing changed: nothing until the 1 Hz one
+
+
+def test_a_speed_change_item_with_no_change_is_accepted(vehicle):
+    """MAV_CMD_DO_CHANGE_SPEED param2 -1 means "no change" (common.xml): accepted, and run as such."""
+    emu, c = vehicle
+    keep = dict(seq=1, frame=M.MAV_FRAME_MISSION, command=M.MAV_CMD_DO_CHANGE_SPEED, current=0, autocontinue=1,
+                param1=1, param2=-1, param3=-1, param4=0, x=0, y=0, z=0.0)
+    assert upload(c, [yaw(0, 10, 2), keep, yaw(2, 20, 2)]).type == M.MAV_MISSION_ACCEPTED
+    back = download(c)[1]
+    assert (back.command, back.param1, back.param2, back.param3) == (M.MAV_CMD_DO_CHANGE_SPEED, 1, -1, -1)
+    speed = emu.firmware.speed_mps
+    c.command(M.MAV_CMD_DO_SET_MODE, 1, int(ModeId.AUTO))
+    c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    c.mark()
+    c.step(6.0)
+    assert [m.seq for m in c.messages("MISSION_ITEM_REACHED")] == [0, 1, 2]
+    assert emu.firmware.speed_mps == speed
+
+
 def test_mission_start_command(vehicle):
     emu, c = vehicle
     upload(c, LAWN)

@@ -109,6 +109,15 @@ def test_speed_change_and_hold():
     assert math.degrees(s.psi) == pytest.approx(0.0, abs=0.5)  # the hold kept the heading
 
 
+def test_a_speed_change_with_no_speed_keeps_the_speed():
+    sim = mission_sim([SpeedChange(1.2), Hold(5.0), SpeedChange(None), Hold(5.0)])
+    sim.scheduler.run(until_s=12)
+    ex = sim.firmware.mission_executor
+    assert ex.finished and sorted(ex.reached_s) == [0, 1, 2, 3]
+    assert sim.firmware.speed_mps == 1.2
+    assert not any(e.severity == "warning" for e in sim.firmware.events)
+
+
 def test_leaving_auto_pauses_and_returning_resumes():
     sim = mission_sim([HeadingLeg(10.0, hold_s=40.0), HeadingLeg(30.0, hold_s=40.0)])
     fw = sim.firmware

@@ -219,3 +219,35 @@ def test_a_trial_copy_keeps_the_values_in_effect():
     trial = p.with_values({"RUD_LIMIT_DEG": 30.0})
     assert trial["RUD_LIMIT_DEG"] == 30.0 and p["RUD_LIMIT_DEG"] == 20.0
     assert "RUD_SCALE_DEG 20 deg" in design_check(50)(trial)
+
+
+def test_preflight_reset_that_does_not_fit_the_full_scale_in_effect_fails_and_changes_nothing(tmp_path):
+    """The servo started with a 15° full scale: the default 20° travel does not fit it until a
+    reboot, so PREFLIGHT_STORAGE reset (param1 2) answers FAILED and changes nothing, instead of
+    the handler failing with no COMMAND_ACK."""
+    store = tmp_path / "p.parm"
+    ov = {"autopilot.rudder_scale_deg": 15.0, "autopilot.rudder_limit_deg": 10.0, "autopilot.hosmc.beta": 1.5}
+    with Emulator(None, None, ov, mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.mark()
+        ack = c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 2)
+        assert ack is not None and ack.result == M.MAV_RESULT_FAILED
+        c.step(0.1)
+        assert emu.params["HSM_BETA"] == 1.5 and emu.params["RUD_LIMIT_DEG"] == 10.0
+        assert any(t.startswith("PREFLIGHT_STORAGE: reset refused") and "RUD_LIMIT_DEG" in t for t in c.texts())
+        assert emu.vehicle.counters.handler_errors == 0
+        c.close()
+
+
+def test_a_repeated_refused_command_gets_every_ack_but_one_statustext_a_second(mav_client):
+    c = mav_client
+    c.mark()
+    acks = [c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 7, confirmation=0) for _ in range(20)]
+    assert [a.result for a in acks] == [M.MAV_RESULT_DENIED] * 20
+    assert len([t for t in c.texts() if t.startswith("PREFLIGHT_STORAGE: param1 7.0")]) == 1
+    c.step(1.0)
+    c.mark()
+    assert c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 7).result == M.MAV_RESULT_DENIED
+    (again,) = [t for t in c.texts() if t.startswith("PREFLIGHT_STORAGE: param1 7.0")]
+    assert "(and 19 more like it)" in again

@@ -299,6 +299,10 @@ def test_mavsdk_mission_raw_uploads_downloads_and_runs_a_mission(tmp_path, proce
         reached.wait(lambda rs: any(r["seq"] == LAST for r in rs), 60.0, "the last MISSION_ITEM_REACHED")
         progress.wait(lambda ps: ps and ps[-1] == (len(ITEMS), len(ITEMS)), 10.0, "mission_progress at the end")
         assert mission.is_mission_finished()
+        # MAVSDK hands messages over on its own threads: MISSION_CURRENT may come after the last
+        # MISSION_ITEM_REACHED and the progress derived from it
+        current.wait(lambda cs: any(c["mission_state"] == M.MISSION_STATE_COMPLETE for c in cs), 10.0,
+                     "MISSION_CURRENT with the mission COMPLETE")
     finally:
         sdk.close()
 

@@ -1,10 +1,12 @@
 """The MAVLink command protocol: COMMAND_LONG and COMMAND_INT, each answered with one COMMAND_ACK.
 
 The ACK goes back on the channel the command came from, addressed to the sender's system and
-component, from this vehicle's component. A retransmission (the same command and parameters from
-the same sender with a higher `confirmation`) is answered again with the first result and not
-acted on twice. Unknown commands get UNSUPPORTED; a bad parameter gets DENIED with a STATUSTEXT
-that says which and why.
+component, from this vehicle's component. A retransmission — the same command and parameters as
+the sender's (system, component) latest one, with a higher `confirmation`, within
+RETRANSMIT_WINDOW_S of simulated time of it — is answered again with the first result and not
+acted on twice. Anything else is a new command and is acted on: arm, disarm, arm (confirmation 1)
+arms again. Unknown commands get UNSUPPORTED; a bad parameter gets DENIED with a STATUSTEXT that
+says which and why.
 
 MAVSDK resends with `confirmation` 0 (it does not count), so commands here are written to be
 idempotent where that matters: arming an armed vehicle, or an absolute heading, changes nothing.
@@ -17,6 +19,7 @@ import struct
 from typing import Callable, NamedTuple
 
 from autopilot.modes import MODES, ModeId
+from autopilot.params import ParamError
 from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.links import Channel
 
@@ -58,13 +61,23 @@ class Outcome(NamedTuple):
     replies: tuple = ()  # messages sent after the ACK (REQUEST_MESSAGE and friends)
 
 
+class Latest(NamedTuple):
+    """A sender's latest command: what it was, and how it was answered."""
+
+    key: tuple  # (command, the parameters' bits)
+    confirmation: int
+    t: float  # when it (or its latest retransmission) came [simulated s]
+    result: int
+
+
 class CommandService:
-    HISTORY = 64
+    HISTORY = 64  # senders remembered
+    RETRANSMIT_WINDOW_S = 3.0  # QGC resends after about 1 s, up to 3 times; MAVProxy/pymavlink sooner
 
     def __init__(self, vehicle) -> None:
         self.v = vehicle
         self.fw = vehicle.fw
-        self._history: dict[tuple, int] = {}  # (src sys, src comp, command, params) -> result
+        self._latest: dict[tuple[int, int], Latest] = {}  # (src sys, src comp) -> its latest command
         self.refused = 0  # COMMAND_ACKs sent with any result but ACCEPTED (retransmissions too)
         self.table: dict[int, Callable[[Channel, Params7, object], Outcome]] = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
@@ -88,28 +101,34 @@ class CommandService:
     # ---- protocol ---------------------------------------------------------------------------
     def _on_long(self, ch: Channel, msg, now_s: float) -> None:
         p = Params7(msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._run(ch, msg, msg.command, p, msg.confirmation)
+        self._run(ch, msg, msg.command, p, msg.confirmation, now_s)
 
     def _on_int(self, ch: Channel, msg, now_s: float) -> None:
         # x, y are degE7 (or local), z metres: only DO_SET_MODE-like commands use p1..p4 here
         p = Params7(msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        self._run(ch, msg, msg.command, p, 0)
+        self._run(ch, msg, msg.command, p, 0, now_s)
 
-    def _run(self, ch: Channel, msg, command: int, p: Params7, confirmation: int) -> None:
-        key = (msg.get_srcSystem(), msg.get_srcComponent(), command, tuple(_bits(x) for x in p))
-        if confirmation > 0 and key in self._history:
-            self._ack(ch, msg, command, self._history[key])  # a retransmission: answer, do not act again
+    def _run(self, ch: Channel, msg, command: int, p: Params7, confirmation: int, now_s: float) -> None:
+        sender = (msg.get_srcSystem(), msg.get_srcComponent())
+        key = (command, tuple(_bits(x) for x in p))
+        last = self._latest.get(sender)
+        if (last is not None and last.key == key and confirmation > last.confirmation
+                and now_s - last.t <= self.RETRANSMIT_WINDOW_S + 1e-9):
+            # a retransmission: answer as before, do not act again
+            self._latest[sender] = last._replace(confirmation=confirmation, t=now_s)
+            self._ack(ch, msg, command, last.result)
             return
         handler = self.table.get(command)
         if handler is None:
             outcome = Outcome(UNSUPPORTED)
         else:
             outcome = handler(ch, p, msg)
-        if outcome.why:
-            self.v.statustext("warning", f"{_command_name(command)}: {outcome.why}")
-        self._history[key] = outcome.result
-        if len(self._history) > self.HISTORY:
-            self._history.pop(next(iter(self._history)))
+        if outcome.why:  # the same refusal repeated: at most one STATUSTEXT a second (every one is ACKed)
+            self.v.refusal_text(("command", command, outcome.why), f"{_command_name(command)}: {outcome.why}")
+        self._latest.pop(sender, None)  # re-inserted last: the oldest sender is forgotten first
+        self._latest[sender] = Latest(key, confirmation, now_s, outcome.result)
+        if len(self._latest) > self.HISTORY:
+            self._latest.pop(next(iter(self._latest)))
         self._ack(ch, msg, command, outcome.result)
         for reply in outcome.replies:
             self.v.send(ch, reply)
@@ -253,15 +272,16 @@ class CommandService:
                 values = store.load()
             except ParamFileError as e:
                 return Outcome(FAILED, str(e))
-            from autopilot.params import ParamError
-
             try:
                 params.update(values, allow_readonly=True)  # all or none
             except ParamError as e:
                 return Outcome(FAILED, f"{store.path.name}: {e}")
             self.v.statustext("info", f"Loaded {len(values)} parameters from {store.path.name}")
             return Outcome(ACCEPTED)
-        params.update({d.name: d.default for d in params.table}, allow_readonly=True)  # the defaults always design
+        try:  # the defaults always design, but must fit the rudder full scale in effect until a reboot
+            params.update({d.name: d.default for d in params.table}, allow_readonly=True)
+        except ParamError as e:
+            return Outcome(FAILED, f"reset refused: {e}")
         store.forget()
         ok = store.save()
         self.v.statustext("notice", "Parameters reset to defaults")

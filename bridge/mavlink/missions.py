@@ -13,7 +13,9 @@ Download: MISSION_REQUEST_LIST → MISSION_COUNT → an item for each MISSION_RE
           MISSION_REQUEST is answered as if it were one). Nobody waits for the ground station's
           final ACK (MAVProxy never sends it).
 Also:     MISSION_CLEAR_ALL, MISSION_SET_CURRENT and MAV_CMD_DO_SET_MISSION_CURRENT, MISSION_CURRENT
-          at 1 Hz and on every change, and MISSION_ITEM_REACHED.
+          at 1 Hz and whenever any of its fields changes (item, total, state, mode, mission id),
+          and MISSION_ITEM_REACHED. A refused MISSION_SET_CURRENT is answered with MISSION_CURRENT
+          (the current item unchanged) and a STATUSTEXT saying why.
 
 Every reply copies the request's mission_type; fences and rally points are not offered (a
 request for them gets a count of 0 or MAV_MISSION_UNSUPPORTED). The mission's id — `opaque_id` in
@@ -94,7 +96,7 @@ class MissionService:
         self._uploaded: tuple[int, tuple[RawItem, ...]] | None = None  # (mission_id, items as uploaded)
         self.store = store
         self.upload: Upload | None = None
-        self._last_index: int | None = None
+        self._last_current: tuple | None = None  # MISSION_CURRENT's fields as last broadcast
         self.refused = 0
 
     def handlers(self) -> dict:
@@ -138,8 +140,15 @@ class MissionService:
             msg = M.MAVLink_mission_current_message(min(ex.index, max(0, total - 1)), total, state, in_mission)
         return msg, struct.pack("<III", self.mission.mission_id, 0, 0)
 
+    @staticmethod
+    def _fields(current: tuple) -> tuple:
+        msg, extension = current
+        return msg.seq, msg.total, msg.mission_state, msg.mission_mode, extension
+
     def broadcast_current(self) -> None:
-        self.v.broadcast(*self.current_message())
+        current = self.current_message()
+        self._last_current = self._fields(current)
+        self.v.broadcast(*current)
 
     # ---- upload -----------------------------------------------------------------------------
     def _request(self, up: Upload) -> None:
@@ -234,9 +243,7 @@ class MissionService:
         if ex is not None:
             while ex.reached:
                 self.v.broadcast(M.MAVLink_mission_item_reached_message(ex.reached.pop(0)))
-        index = None if ex is None else ex.index
-        if index != self._last_index:
-            self._last_index = index
+        if self._fields(self.current_message()) != self._last_current:
             self.broadcast_current()
 
     # ---- download and the rest ----------------------------------------------------------------
@@ -278,7 +285,7 @@ class MissionService:
     def set_current(self, seq: int) -> str | None:
         why = self.fw.set_mission_current(seq, self.v.now_s)
         if why is None:
-            self._last_index = None  # MISSION_CURRENT goes out at once
+            self._last_current = None  # MISSION_CURRENT goes out at once, even if nothing changed
         return why
 
     def _on_set_current(self, ch: Channel, msg, now_s: float) -> None:
@@ -286,4 +293,5 @@ class MissionService:
         if why:
             self.refused += 1
             self.v.statustext("warning", f"MISSION_SET_CURRENT {msg.seq} refused: {why}")
+            self._last_current = None  # the answer: MISSION_CURRENT, the current item unchanged
         self.transmit(now_s)

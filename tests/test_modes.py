@@ -1,0 +1,83 @@
+"""Mode changes in the firmware: what a heading-holding mode holds when it takes over from MANUAL."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot.geo import wrap_pi
+from autopilot.modes import ModeId
+from bridge.api import Emulator
+
+
+@pytest.fixture
+def emu():
+    with Emulator(mavlink=[], params_file=None) as e:
+        e.step(0.1)
+        yield e
+
+
+def turned_in_manual(emu, stale_deg: float) -> float:
+    """A heading setpoint of `stale_deg` from GUIDED, then 4 s of full right stick in MANUAL; the
+    stick is still fresh (within MAN_TIMEOUT) when this returns the heading reached [rad]."""
+    fw = emu.firmware
+    assert fw.set_mode(ModeId.GUIDED, emu.now_s) is None
+    emu.step(0.02)
+    assert fw.set_heading(math.radians(stale_deg)) is None
+    assert fw.set_mode(ModeId.MANUAL, emu.now_s) is None
+    assert fw.arm(emu.now_s) is None
+    for _ in range(40):
+        fw.manual_input(1.0, emu.now_s)
+        emu.step(0.1)
+    fw.manual_input(1.0, emu.now_s)
+    psi = fw.status.est.psi
+    assert abs(math.degrees(wrap_pi(psi - math.radians(stale_deg)))) > 20  # far from the stale setpoint
+    return psi
+
+
+@pytest.mark.parametrize("mode", [ModeId.HEADING_HOLD, ModeId.GUIDED])
+def test_a_heading_mode_after_manual_holds_the_heading_it_has_not_the_old_setpoint(emu, mode):
+    fw = emu.firmware
+    psi = turned_in_manual(emu, stale_deg=-60.0)
+    assert fw.set_mode(mode, emu.now_s) is None
+    emu.step(0.02)
+    assert fw.mode == mode
+    assert math.degrees(wrap_pi(fw.setpoint_rad - psi)) == pytest.approx(0.0, abs=0.5)
+    # the stick from MANUAL (younger than MAN_TIMEOUT) does not turn the held heading
+    held = fw.setpoint_rad
+    emu.step(0.5)
+    assert fw.status.setpoint_rad == pytest.approx(held, abs=1e-12)
+
+
+def test_the_stick_in_heading_hold_after_manual_still_turns_the_heading(emu):
+    fw = emu.firmware
+    turned_in_manual(emu, stale_deg=-60.0)
+    assert fw.set_mode(ModeId.HEADING_HOLD, emu.now_s) is None
+    emu.step(0.02)
+    start = fw.setpoint_rad
+    for _ in range(10):  # 1 s of new full right stick: MAN_YAW_RATE
+        fw.manual_input(1.0, emu.now_s)
+        emu.step(0.1)
+    turned = math.degrees(wrap_pi(fw.setpoint_rad - start))
+    assert turned == pytest.approx(fw.params["MAN_YAW_RATE"], rel=0.05)
+
+
+def test_heading_hold_after_guided_keeps_the_guided_setpoint(emu):
+    fw = emu.firmware
+    assert fw.set_mode(ModeId.GUIDED, emu.now_s) is None
+    emu.step(0.02)
+    assert fw.set_heading(math.radians(40.0)) is None
+    emu.step(0.1)
+    assert fw.set_mode(ModeId.HEADING_HOLD, emu.now_s) is None
+    emu.step(0.02)
+    assert math.degrees(fw.setpoint_rad) == pytest.approx(40.0)
+
+
+def test_a_mode_takes_effect_when_accepted(emu):
+    fw = emu.firmware
+    assert fw.set_mode(ModeId.GUIDED, emu.now_s) is None
+    assert fw.mode == ModeId.GUIDED  # no tick needed: a setpoint can follow at once
+    assert fw.set_heading(math.radians(25.0)) is None
+    assert fw.set_mode(ModeId.AUTO, emu.now_s) == "no mission loaded"
+    assert fw.mode == ModeId.GUIDED
