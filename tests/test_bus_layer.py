@@ -254,4 +254,11 @@ def test_plant_and_autopilot_as_two_processes_over_python_can_remote(tmp_path):
     assert leg["settling_time_2pct_s"] == pytest.approx(in_process["settling_time_2pct_s"], abs=0.021)
     assert leg["rudder_total_variation_deg"] == pytest.approx(in_process["rudder_total_variation_deg"], rel=0.01)
     assert abs(leg["steady_state_error_deg"]) <= 0.01
-    assert len(list(can.LogReader(str(tmp_path / "hil.log")))) > 2500 * 17
+    logged = list(can.LogReader(str(tmp_path / "hil.log")))
+    assert len(logged) > 2500 * 17
+    # every frame is logged at simulated time, the received ones too (python-can-remote stamps them
+    # with the host's epoch time): 0 … 60 s of the mission, on the 50 Hz tick grid, in order
+    stamps = [m.timestamp for m in logged]
+    received = [m.timestamp for m in logged if m.arbitration_id & 0x7F == 10]  # from the autopilot
+    assert len(received) > 3000 and max(stamps) <= 60.0 + 1e-9 and stamps == sorted(stamps)
+    assert all(abs(t * 50 - round(t * 50)) < 1e-6 for t in received)

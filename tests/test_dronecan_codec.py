@@ -709,6 +709,88 @@ def test_expire_stale_sweeps_without_a_frame():
     assert counters(r, expired=1)
 
 
+# Duplicate transfers (UAVCAN v0 / DroneCAN spec 4.1, "Transfer reception"): the same transfer
+# descriptor (DTID, source node) and transfer ID again, within the 2 s transfer-ID timeout
+# (T.TRANSFER_ID_TIMEOUT_S; libcanard v0 TRANSFER_TIMEOUT_USEC = 2 000 000 us), is the same transfer.
+
+
+def test_transfer_id_timeout_is_the_specs_two_seconds():
+    assert T.TRANSFER_ID_TIMEOUT_S == 2.0
+    assert T.Reassembler(SIGNATURES).tid_timeout_s == 2.0
+
+
+def test_a_repeated_single_frame_transfer_is_delivered_once():
+    ((cid, data),) = our_frames(D.NodeStatus(uptime_sec=7), 7, 5, 24)
+    r = T.Reassembler(SIGNATURES)
+    assert r.feed(cid, data, 10.0) is not None
+    assert r.feed(cid, data, 10.001) is None  # a redundant interface's copy
+    assert r.feed(cid, data, 11.9) is None  # a retransmission, still within 2 s of the first
+    assert counters(r, duplicates=2)
+
+
+def test_a_repeated_multi_frame_transfer_is_delivered_once():
+    msg, frames = gns_frames(tid=3)
+    r = T.Reassembler(SIGNATURES)
+    assert len(feed_all(r, frames, t0=1.0)) == 1
+    assert feed_all(r, frames, t0=1.01) == []  # the whole transfer again: reassembled, CRC fine, dropped
+    assert counters(r, duplicates=1) and r.partial_count == 0
+
+
+def test_a_new_transfer_id_after_a_duplicate_is_delivered():
+    r = T.Reassembler(SIGNATURES)
+    ((cid, d5),) = our_frames(D.NodeStatus(uptime_sec=1), 7, 5, 24)
+    ((_, d6),) = our_frames(D.NodeStatus(uptime_sec=2), 7, 6, 24)
+    got = [r.feed(cid, d, t) for d, t in ((d5, 0.0), (d5, 0.02), (d6, 0.04), (d6, 0.05), (d5, 0.06))]
+    assert [None if t is None else t.transfer_id for t in got] == [5, None, 6, None, 5]
+    # only the last delivered ID is "seen" (as in libcanard): 5 after 6 is a new transfer, e.g. a
+    # node that restarted its counter, and is never locked out
+    assert counters(r, duplicates=2)
+
+
+def test_the_same_transfer_id_with_other_content_is_not_a_copy():
+    """More conservative than the spec's rule (documented in Reassembler): a copy has the same bytes."""
+    ((cid, a),) = our_frames(D.NodeStatus(uptime_sec=100), 7, 0, 24)
+    ((_, b),) = our_frames(D.NodeStatus(uptime_sec=0), 7, 0, 24)  # the node restarted: ID 0 again
+    r = T.Reassembler(SIGNATURES)
+    assert [r.feed(cid, d, t) is not None for d, t in ((a, 0.0), (b, 0.5), (b, 0.6))] == [True, True, False]
+    assert counters(r, duplicates=1)
+
+
+def test_the_same_transfer_id_is_accepted_again_after_the_transfer_id_timeout():
+    ((cid, data),) = our_frames(D.NodeStatus(uptime_sec=3), 7, 9, 24)
+    r = T.Reassembler(SIGNATURES)
+    assert r.feed(cid, data, 100.0) is not None
+    assert r.feed(cid, data, 102.0) is None  # 2.0 s after: not yet more than the timeout
+    assert r.feed(cid, data, 102.01) is not None  # more than 2 s after the delivered one: a new transfer
+    assert r.feed(cid, data, 102.02) is None  # and that one is now the one remembered
+    _, frames = gns_frames(tid=3)
+    assert len(feed_all(r, frames, t0=0.0 + 200.0)) == 1
+    assert len(feed_all(r, frames, t0=202.5)) == 1
+    assert counters(r, duplicates=2)
+
+
+def test_duplicates_are_judged_per_data_type_and_source():
+    ((cid7, data),) = our_frames(D.NodeStatus(), 7, 4, 24)
+    ((cid8, _),) = our_frames(D.NodeStatus(), 8, 4, 24)
+    ((cid_raw, data_raw),) = our_frames(D.RawCommand((100,)), 7, 4, 8)
+    r = T.Reassembler(SIGNATURES)
+    for can_id, d in ((cid7, data), (cid8, data), (cid_raw, data_raw)):
+        assert r.feed(can_id, d, 0.0) is not None  # same transfer ID, another descriptor
+    # the priority is not part of the descriptor: the same transfer at another priority is a duplicate
+    assert r.feed(cid7 & ~(31 << 24) | (2 << 24), data, 0.01) is None
+    assert counters(r, duplicates=1)
+
+
+def test_the_duplicate_memory_is_forgotten_after_the_timeout():
+    r = T.Reassembler(SIGNATURES)
+    for src in range(1, 128):
+        ((cid, data),) = our_frames(D.NodeStatus(), src, 0, 24)
+        r.feed(cid, data, 0.0)
+    assert len(r._delivered) == 127
+    r.expire_stale(2.5)
+    assert len(r._delivered) == 0
+
+
 def test_foreign_dtids_are_counted_and_ignored():
     r = T.Reassembler(SIGNATURES, accepted_dtids={2000})
     status = D.NodeStatus()

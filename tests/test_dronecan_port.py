@@ -48,6 +48,7 @@ def test_frame_deepcopy_equals_can_messages_own():
 def test_round_trip_between_two_ports(pair):
     fw, board, _ = pair
     board.now_s = 12.34
+    fw.now_s = 12.36  # the receiver's clock: a Received is stamped with its arrival time there
     board.send(ActuatorStatus(1, 0.0123, 0.0, 0.0, 127), 20)
     nav = GlobalNavigationSolution(timestamp=12_340_000, longitude=-121.88, latitude=36.8,
                                    orientation_xyzw=(0.0, 0.0, 0.1, 0.995), linear_velocity_body=(1.8, 0.02, 0.0),
@@ -55,7 +56,7 @@ def test_round_trip_between_two_ports(pair):
     board.send(nav, 40)
     got = fw.receive()
     assert [(r.source_node_id, type(r.message)) for r in got] == [(20, ActuatorStatus), (40, GlobalNavigationSolution)]
-    assert all(r.timestamp_s == 12.34 for r in got)
+    assert all(r.timestamp_s == 12.36 for r in got)
     assert got[1].message.latitude == nav.latitude  # float64 on the wire
     assert got[0].message.position == pytest.approx(0.0123, rel=1e-3)  # float16 on the wire
     fw.send(ArrayCommand((Command(1, 0, -0.25),)))
@@ -122,3 +123,113 @@ def test_frame_log_formats(tmp_path):
         FrameLog(tmp_path / "x.txt")
     with pytest.raises(BusSpecError, match="cannot write"):
         FrameLog(tmp_path / "no" / "dir" / "x.log")
+
+
+# ---- time: the port's simulated clock, never the interface's host clock ----------------------
+
+HOST_EPOCH = 1.7e9  # what python-can's remote and socketcan interfaces stamp on a received frame
+
+
+def nav_frames(tid: int = 0, src: int = 40) -> list[tuple[int, bytes]]:
+    from bridge.dronecan.dsdl import BY_TYPE
+    from bridge.dronecan.port import PRIORITY
+    from bridge.dronecan.transport import encode_transfer
+
+    nav = GlobalNavigationSolution(timestamp=5_000_000, longitude=-121.88, latitude=36.8,
+                                   orientation_xyzw=(0.0, 0.0, 0.1, 0.995), linear_velocity_body=(1.8, 0.0, 0.0),
+                                   angular_velocity_body=(0.0, 0.0, 0.01))
+    c = BY_TYPE[GlobalNavigationSolution]
+    frames = encode_transfer(c.dtid, c.signature, c.encode(nav), src, tid, PRIORITY[GlobalNavigationSolution])
+    assert len(frames) > 3  # multi-frame (13 frames, DESIGN.md)
+    return frames
+
+
+def host_frame(can_id: int, data: bytes, host_s: float) -> can.Message:
+    return can.Message(timestamp=host_s, arbitration_id=can_id, is_extended_id=True, data=data)
+
+
+def test_received_frames_are_logged_with_simulated_time_not_the_hosts(tmp_path):
+    """--can-log: a frame that arrives carrying a host-epoch timestamp (remote, socketcan) is
+    written with the port's simulated time, like the frames the port sends."""
+    path = tmp_path / "rx.log"
+    log = FrameLog(path)
+    ch = private_channel("test")
+    fw = CanPort(open_bus(BusSpec("virtual"), ch), 10, FIRMWARE_RX, log=log)
+    raw = open_bus(BusSpec("virtual"), ch)  # preserve_timestamps: the host stamp reaches the port
+    try:
+        fw.now_s = 5.0
+        for i, (cid, data) in enumerate(nav_frames()):
+            raw.send(host_frame(cid, data, HOST_EPOCH + 1e-4 * i))
+        (rx,) = fw.receive()
+        assert rx.timestamp_s == 5.0
+        fw.now_s = 5.02
+        fw.send(NodeStatus(uptime_sec=5))
+    finally:
+        fw.close(), raw.shutdown()
+        log.close()
+    stamps = [m.timestamp for m in can.LogReader(str(path))]
+    assert stamps == [5.0] * len(nav_frames()) + [5.02]
+    assert "1700000000" not in path.read_text()
+
+
+def test_reassembly_times_out_in_simulated_time_not_the_hosts(pair):
+    """The reassembler's 2 s partial-transfer timeout (Reassembler.timeout_s) runs on the port's
+    clock: a host stall between frames does not expire a transfer that is on time in simulation,
+    and a transfer spread over more than 2 s of simulation expires whatever the host stamps say."""
+    fw, _, raw = pair
+    frames = nav_frames(tid=1)
+    fw.now_s = 10.0
+    raw.send(host_frame(*frames[0], HOST_EPOCH))
+    assert fw.receive() == []
+    fw.now_s = 10.02  # one tick later in simulation; the host was stalled for 10 s
+    for cid, data in frames[1:]:
+        raw.send(host_frame(cid, data, HOST_EPOCH + 10.0))
+    (rx,) = fw.receive()
+    assert rx.timestamp_s == 10.0 and fw.reassembler.counters.expired == 0
+
+    frames = nav_frames(tid=2)
+    raw.send(host_frame(*frames[0], HOST_EPOCH + 20.0))
+    assert fw.receive() == []
+    fw.now_s = 13.0  # 2.98 s later in simulation (> 2 s); 1 ms later on the host
+    for cid, data in frames[1:]:
+        raw.send(host_frame(cid, data, HOST_EPOCH + 20.001))
+    assert fw.receive() == []
+    assert fw.reassembler.counters.expired == 1
+
+
+# ---- duplicate transfers: delivered once -----------------------------------------------------
+
+
+def test_a_transfer_received_twice_is_delivered_once(pair):
+    """The same transfer reaching the port twice (a redundant interface, a retransmitting node) is
+    one message: DroneCAN spec 4.1 transfer reception, transfer-ID timeout 2 s (simulated)."""
+    fw, board, raw = pair
+    ch_frames = []
+    board_bus_send = board.bus.send
+
+    def tee(frame, timeout=None):  # the board's frames, kept to be sent again as a second interface would
+        ch_frames.append(copy.deepcopy(frame))
+        board_bus_send(frame, timeout)
+
+    board.bus.send = tee
+    fw.now_s = board.now_s = 1.0
+    board.send(NodeStatus(uptime_sec=1), 20)
+    board.send(ActuatorStatus(1, 0.01, 0.0, 0.0, 127), 20)  # two frames
+    for f in ch_frames:
+        raw.send(f)
+    got = fw.receive()
+    assert [type(r.message) for r in got] == [NodeStatus, ActuatorStatus]
+    assert fw.reassembler.counters.duplicates == 2
+
+    # the next transfer (a new transfer ID) after the duplicates is delivered
+    fw.now_s = board.now_s = 1.02
+    board.send(ActuatorStatus(1, 0.02, 0.0, 0.0, 127), 20)
+    (rx,) = fw.receive()
+    assert rx.message.position == pytest.approx(0.02, rel=1e-3)
+
+    # the same transfer ID again after more than 2 s of simulated time is a new transfer
+    fw.now_s = 3.5
+    for f in ch_frames[:1]:  # NodeStatus, transfer ID 0
+        raw.send(f)
+    assert [type(r.message) for r in fw.receive()] == [NodeStatus]
+    assert fw.reassembler.counters.duplicates == 2

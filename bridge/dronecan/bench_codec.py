@@ -66,14 +66,18 @@ def _ours(repeats: int) -> tuple[float, float]:
         for frames in transfers:
             for can_id, data in frames:
                 t = rx.feed(can_id, data, 0.0)
+            if t is None:
+                raise RuntimeError("the benchmark's transfer was not delivered")
             D.decode_message(t.dtid, t.payload)
 
-    tick_frames = encode(tick_messages(0))
-    status_frames = encode(node_status(0))
+    # two ticks' worth, decoded in turn: the same transfer twice in a row would be a duplicate,
+    # which the receiver drops before decoding (as it must), and the benchmark would time nothing
+    tick_frames = [encode(tick_messages(0)), encode(tick_messages(1))]
+    status_frames = [encode(node_status(0)), encode(node_status(1))]
     enc = _median_us(lambda i: encode(tick_messages(i)), repeats)
     enc += _NODE_STATUS_SHARE * _median_us(lambda i: encode(node_status(i)), repeats)
-    dec = _median_us(lambda i: decode(tick_frames), repeats)
-    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames), repeats)
+    dec = _median_us(lambda i: decode(tick_frames[i % 2]), repeats)
+    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames[i % 2]), repeats)
     return enc, dec
 
 
@@ -120,12 +124,14 @@ def _pydronecan(repeats: int) -> tuple[float, float] | None:
         for frames in transfers:
             Transfer().from_frames([Frame(f.message_id, f.bytes) for f in frames])
 
-    tick_frames = encode(tick_messages(0))
-    status_frames = encode(node_status(0))
+    # two ticks' worth, decoded in turn: the same transfer twice in a row would be a duplicate,
+    # which the receiver drops before decoding (as it must), and the benchmark would time nothing
+    tick_frames = [encode(tick_messages(0)), encode(tick_messages(1))]
+    status_frames = [encode(node_status(0)), encode(node_status(1))]
     enc = _median_us(lambda i: encode(tick_messages(i)), repeats)
     enc += _NODE_STATUS_SHARE * _median_us(lambda i: encode(node_status(i)), repeats)
-    dec = _median_us(lambda i: decode(tick_frames), repeats)
-    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames), repeats)
+    dec = _median_us(lambda i: decode(tick_frames[i % 2]), repeats)
+    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames[i % 2]), repeats)
     return enc, dec
 
 

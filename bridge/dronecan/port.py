@@ -3,9 +3,19 @@
 The firmware's CAN port and the plant board's share this class. `send` serialises a message
 (bridge/dronecan/dsdl.py), frames it with the node's transfer-ID counter and writes the frames to
 the bus stamped with simulated time; `receive` drains the bus, reassembles transfers per source,
-decodes them and returns `Received` messages. Nothing that arrives — a corrupted frame, an
-unknown data type, a foreign node, a flood — raises or stops the caller: it is dropped and
-counted in `counters` (the port's) or `reassembler.counters` (the transport's).
+decodes them and returns `Received` messages.
+
+Time is the port's own `now_s` (simulated; the owner keeps it current from the scheduler) in both
+directions. A received frame's own timestamp is whatever the interface put there — the sender's
+simulated time on `virtual` and `loopback`, but host epoch time on `remote` and `socketcan` — so
+`receive` restamps every frame with `now_s` before it is logged (candump and the other logs are
+then deterministic) and before it is reassembled (partial-transfer expiry and the transfer-ID
+timeout run on simulated time), and `Received.timestamp_s` is the arrival time in the receiver's
+clock.
+
+Nothing that arrives — a corrupted frame, an unknown data type, a foreign node, a flood, the
+same transfer twice — raises or stops the caller: it is dropped and counted in `counters` (the
+port's) or `reassembler.counters` (the transport's).
 
 Lockstep across a bus that does not deliver synchronously (another process, a real interface):
 `receive(until=...)` keeps reading, waiting up to `wait_s` of wall time inside python-can's
@@ -183,6 +193,7 @@ class CanPort:
         waiting = until is not None
         budget = self.frame_cap
         log = self._log if self._log_rx else None
+        now = self.now_s
         n = 0
         bad = 0
         foreign = 0
@@ -204,12 +215,13 @@ class CanPort:
                 frames = (frame,)
             for frame in frames:
                 n += 1
+                frame.timestamp = now  # simulated arrival time: never the interface's host clock
                 if log is not None:
                     log(frame)
                 if frame.is_error_frame or frame.is_remote_frame or not frame.is_extended_id:
                     bad += 1
                     continue
-                transfer = feed(frame.arbitration_id, frame.data, frame.timestamp)
+                transfer = feed(frame.arbitration_id, frame.data, now)
                 if transfer is None:
                     continue
                 if known is not None and transfer.source_node_id not in known:

@@ -22,6 +22,7 @@ __all__ = [
     "Reassembler",
     "TransferIdCounter",
     "Transfer",
+    "TRANSFER_ID_TIMEOUT_S",
     "base_crc",
     "encode_transfer",
     "make_can_id",
@@ -40,6 +41,10 @@ _CAN_EXT_ID_MAX = 0x1FFFFFFF
 _FRAME_PAYLOAD = 7  # classic CAN: 8 data bytes minus the tail byte
 
 _TAIL_BYTES = tuple(bytes((b,)) for b in range(256))
+
+# Receive side: the same transfer ID from the same descriptor within this long is the same transfer
+# (DroneCAN spec 4.1, "Transfer reception": transfer ID timeout 2 s; libcanard v0 TRANSFER_TIMEOUT_USEC).
+TRANSFER_ID_TIMEOUT_S = 2.0
 
 
 class CanId(NamedTuple):
@@ -156,6 +161,7 @@ class ReassemblyCounters:
     expired: int = 0  # partial transfer older than the timeout
     malformed: int = 0  # not a frame this transport can handle at all
     unknown_dtid: int = 0  # DTID filtered out, or multi-frame with no known signature
+    duplicates: int = 0  # whole transfer received again (same DTID, source, transfer ID) within the TID timeout
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -183,30 +189,54 @@ class Reassembler:
     continuation frame must carry the same CAN ID and transfer ID as the transfer in
     progress, otherwise it is ignored; a frame with the wrong toggle bit is ignored
     without aborting the transfer (the toggle bit exists to reject CAN-level
-    duplicates; a genuinely lost frame then fails the CRC).  Duplicate-transfer
-    suppression is not implemented.
+    duplicates; a genuinely lost frame then fails the CRC).
+
+    Duplicate transfers are suppressed, as the UAVCAN v0 / DroneCAN transport spec
+    asks of a receiver (a retransmitting node, or the same transfer reaching us
+    twice through redundant interfaces): per (DTID, source node ID) — the transfer
+    descriptor of a message transfer; service transfers, whose descriptor would also
+    hold the destination, are not handled here at all — the receiver remembers the
+    transfer ID, first-frame time and payload of the last transfer it delivered.  A
+    completed transfer with that same transfer ID, starting no more than
+    ``tid_timeout_s`` after it, is the same transfer again: dropped and counted in
+    ``duplicates``.  Any other transfer ID is a new transfer, as is the same ID once
+    the transfer-ID timeout has passed (DroneCAN spec 4.1 "Transfer reception" and
+    libcanard v0: ``TRANSFER_TIMEOUT_USEC`` = 2 s; libuavcan's
+    ``DefaultTidTimeoutMSec`` is 1 s).  Only the last delivered ID counts as "seen",
+    as in libcanard, so a node that restarts its counter or loses frames is never
+    locked out: a 5-bit ID recurs only after 31 other transfers of the same
+    descriptor.  One step more conservative than the spec: a copy carries the same
+    bytes, so a transfer whose payload differs from the remembered one is never taken
+    for a copy of it and is delivered (a restarted node's counter, or another sender
+    on the same node ID, say); what is suppressed is exactly a repetition.
 
     ``signatures`` maps DTID to the 64-bit data type signature needed to check
     multi-frame CRCs.  ``accepted_dtids``, if given, drops every other DTID early.
-    Timestamps are simulated time in seconds, supplied by the caller; partial
-    transfers whose first frame is more than ``timeout_s`` older than the newest
-    frame are discarded.  :meth:`feed` never raises.
+    Timestamps are simulated time in seconds, supplied by the caller (the port's
+    clock, never the host's); partial transfers whose first frame is more than
+    ``timeout_s`` older than the newest frame are discarded.  :meth:`feed` never
+    raises.
     """
 
-    __slots__ = ("counters", "timeout_s", "_accepted", "_crc_seeds", "_partials", "_last_sweep_s")
+    __slots__ = ("counters", "timeout_s", "tid_timeout_s", "_accepted", "_crc_seeds", "_partials",
+                 "_last_sweep_s", "_delivered")
 
     def __init__(
         self,
         signatures: dict[int, int],
         accepted_dtids: Iterable[int] | None = None,
         timeout_s: float = 2.0,
+        tid_timeout_s: float = TRANSFER_ID_TIMEOUT_S,
     ) -> None:
         self.counters = ReassemblyCounters()
         self.timeout_s = timeout_s
+        self.tid_timeout_s = tid_timeout_s
         self._accepted = None if accepted_dtids is None else frozenset(accepted_dtids)
         self._crc_seeds = {dtid: base_crc(sig) for dtid, sig in signatures.items()}
         self._partials: dict[int, _Partial] = {}
         self._last_sweep_s = float("-inf")
+        # (DTID, source) key -> (transfer ID, first-frame time, payload) of the last transfer delivered
+        self._delivered: dict[int, tuple[int, float, bytes]] = {}
 
     def feed(self, can_id: int, data: bytes, timestamp_s: float) -> Transfer | None:
         """Process one received frame; return a transfer when one completes."""
@@ -246,7 +276,10 @@ class Reassembler:
                 del self._partials[key]
                 counters.abandoned += 1
             if tail & _EOT:
-                return Transfer(dtid, can_id & _SOURCE_MASK, can_id >> 24, tid, bytes(data[:-1]), timestamp_s)
+                payload = bytes(data[:-1])
+                if self._duplicate(key, tid, timestamp_s, payload):
+                    return None
+                return Transfer(dtid, can_id & _SOURCE_MASK, can_id >> 24, tid, payload, timestamp_s)
             seed = self._crc_seeds.get(dtid)
             if seed is None:
                 counters.unknown_dtid += 1
@@ -274,10 +307,24 @@ class Reassembler:
         if crc_hqx(payload, partial.crc_seed) != buf[0] | (buf[1] << 8):
             counters.crc_errors += 1
             return None
+        if self._duplicate(key, tid, partial.start_s, payload):
+            return None
         return Transfer(dtid, can_id & _SOURCE_MASK, can_id >> 24, tid, payload, partial.start_s)
 
+    def _duplicate(self, key: int, tid: int, start_s: float, payload: bytes) -> bool:
+        """Whether a completed transfer repeats the last one delivered for its descriptor; if
+        not, it becomes the last one delivered."""
+        last = self._delivered.get(key)
+        if (last is not None and last[0] == tid and start_s - last[1] <= self.tid_timeout_s
+                and last[2] == payload):
+            self.counters.duplicates += 1
+            return True
+        self._delivered[key] = (tid, start_s, payload)
+        return False
+
     def expire_stale(self, now_s: float) -> int:
-        """Discard partial transfers started more than ``timeout_s`` before ``now_s``.
+        """Discard partial transfers started more than ``timeout_s`` before ``now_s`` (and the
+        duplicate check's memory of transfers delivered more than ``tid_timeout_s`` before).
 
         :meth:`feed` calls this at most once per timeout period, so sources that fall
         silent mid-transfer are still accounted for; call it directly to sweep
@@ -288,6 +335,12 @@ class Reassembler:
         for k in stale:
             del self._partials[k]
         self.counters.expired += len(stale)
+        # what the duplicate check remembers is useless after the transfer-ID timeout: forget it,
+        # so that a flood of descriptors cannot grow the table without bound
+        horizon = self.tid_timeout_s
+        old = [k for k, (_, t, _) in self._delivered.items() if now_s - t > horizon]
+        for k in old:
+            del self._delivered[k]
         return len(stale)
 
     @property
