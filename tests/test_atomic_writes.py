@@ -31,7 +31,7 @@ from pathlib import Path
 import pytest
 
 from autopilot.mission import HeadingLeg, Hold, Mission, SpeedChange, Waypoint
-from autopilot.params import PARAMS
+from autopilot.params import NODE_ID_PARAMS, PARAMS
 from bridge import paramfile
 from bridge.missionfile import MissionStore, from_plan, to_plan
 from bridge.paramfile import ParamStore
@@ -64,6 +64,9 @@ def param_versions() -> dict[str, dict[str, float | int]]:
         else:
             other = d + (p.max - d) / 3 if p.max > d else d - (d - p.min) / 3
         a[p.name], b[p.name] = d, other
+    # node IDs must differ from one another on the bus (a parameter file with a clash is refused)
+    for i, name in enumerate(NODE_ID_PARAMS):
+        b[name] = 100 + i
     return {"A": a, "B": b}
 
 
