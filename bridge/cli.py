@@ -26,6 +26,32 @@ class UsageError(Exception):
     pass
 
 
+# options that must be finite and positive: (attribute, flag, what it is)
+POSITIVE_OPTIONS = (("speedup", "--speedup", "times real time"), ("duration", "--duration", "simulated seconds"),
+                    ("wait", "--wait", "seconds"), ("realtime", "--realtime", "seconds (0 skips the run)"),
+                    ("repeats", "--repeats", "runs per figure"))
+
+
+def check_options(args) -> None:
+    """The numeric options argparse cannot judge: NaN, infinities, zero and negative values."""
+    for attr, flag, what in POSITIVE_OPTIONS:
+        x = getattr(args, attr, None)
+        if x is None:
+            continue
+        zero_ok = attr == "realtime"
+        if not (math.isfinite(x) and (x >= 0 if zero_ok else x > 0)):
+            raise UsageError(f"{flag} {x:g}: expected a finite number {'≥' if zero_ok else '>'} 0 of {what}")
+
+
+def _writable_output(path: str, flag: str) -> None:
+    """Refuse an output whose directory does not exist or cannot be written, before a long run."""
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: no such directory {parent}")
+    if not os.access(parent, os.W_OK):
+        raise UsageError(f"{flag} {path}: cannot write in {parent}")
+
+
 def _mission_path(arg: str) -> Path:
     """A mission file: the path as given, else config/missions/NAME.yaml from the current directory."""
     p = Path(arg)
@@ -93,6 +119,9 @@ def cmd_mission(args) -> int:
         raise UsageError(f"mission: unexpected arguments {' '.join(args.extra)}")
 
     path = _mission_path(args.file)
+    for value, flag in ((args.plot, "--plot"), (args.log, "--log"), (args.can_log, "--can-log")):
+        if value:
+            _writable_output(value, flag)
     cfg = config.load(config=args.config, mission=path, overrides=_overrides(args))
     if not cfg.mission.items and cfg.duration_s is None:
         raise UsageError(f"{path}: items: the mission has no items and no duration_s, so there is nothing to run; "
@@ -245,6 +274,8 @@ def cmd_run(args) -> int:
 
     if (args.json or args.plot) and not args.mission:
         raise UsageError(f"{'--json' if args.json else '--plot'} reports on a mission: give --mission FILE too")
+    if args.plot:
+        _writable_output(args.plot, "--plot")
     real_stdout = sys.stdout
     if not args.json:
         return _run_vehicle(args, real_stdout)
@@ -261,6 +292,13 @@ def _run_vehicle(args, real_stdout) -> int:
     from bridge.missionfile import MissionFileError
     from bridge.paramfile import ParamFileError
 
+    if args.mission:  # the same refusal as `auvemu mission`: a mission file with nothing in it
+        from bridge import config
+
+        path = _mission_path(args.mission)
+        if not config.load(config=args.config, mission=path).mission.items:
+            raise UsageError(f"{path}: items: the mission has no items; expected at least one heading, waypoint, "
+                             "speed or hold item (without --mission the vehicle waits for one from a ground station)")
     endpoints = []
     for url in args.mavlink or ["default"]:
         endpoints.extend(DEFAULT_ENDPOINTS if url == "default" else [url])
@@ -305,14 +343,13 @@ def _run_vehicle(args, real_stdout) -> int:
         from bridge.runner import mission_report
 
         report, _ = mission_report(emu.sim, emu.cfg)
-        if args.plot:
-            _plot_report(args.plot, report, emu.sim, emu.cfg)
-        if args.json:
+        if args.json:  # the report first: a plot that fails must not lose it
             print(json.dumps(report, allow_nan=False), file=real_stdout, flush=True)
         else:
-            print("\n".join(summary_lines(report)))
-            if args.plot:
-                print(f"{'plot':<11} {args.plot}")
+            print("\n".join(summary_lines(report)), flush=True)
+        if args.plot:
+            _plot_report(args.plot, report, emu.sim, emu.cfg)
+            print(f"{'plot':<11} {args.plot}")  # on stderr with --json
     return 0
 
 
@@ -397,6 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     m = sub.add_parser("mission", help="run a YAML mission in lockstep and report; or convert a mission file",
+                       usage="auvemu mission FILE [options]\n       auvemu mission convert IN OUT",
                        description="auvemu mission FILE: run the mission in lockstep and report control quality. "
                                    "auvemu mission convert IN OUT: convert between YAML (.yaml), QGroundControl "
                                    "(.plan) and QGC WPL 110 (.waypoints, .txt; MAVProxy's wp load/save).")
@@ -483,7 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run the vehicle for ground stations (MAVLink) in real time",
                        description="Run the emulated vehicle: plant, DroneCAN bus and firmware, with MAVLink "
                                    "endpoints for QGroundControl, MAVProxy, MAVSDK or scripts.")
-    r.add_argument("--config", metavar="FILE")
+    r.add_argument("--config", metavar="FILE", help="configuration file (default: the embedded one, "
+                                                     "written out in config/default.yaml)")
     r.add_argument("--mission", metavar="FILE", help="load a mission (AUTO runs it); a report is printed at the end")
     r.add_argument("--start", action="store_true", help="arm and start the mission as soon as the nodes are up")
     r.add_argument("--controller", choices=sorted(REGISTRY), help="override the heading controller")
@@ -498,10 +537,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a pymavlink connection string (repeatable); 'default' is tcpin:127.0.0.1:5760 and "
                         "udpout:127.0.0.1:14550, which are used when none is given")
     r.add_argument("--params", default="auvemu.parm", metavar="FILE",
-                   help="parameters set from a ground station persist here ('none': do not keep them)")
+                   help="parameters set from a ground station persist here (default: ./auvemu.parm; "
+                        "'none': do not keep them)")
     r.add_argument("--mission-store", default="auvemu-mission.plan", metavar="FILE",
                    help="missions uploaded over MAVLink persist here, and load at start when no --mission is "
-                        "given ('none': do not keep them)")
+                        "given (default: ./auvemu-mission.plan; 'none': do not keep them)")
     r.add_argument("--log-dir", metavar="DIR", help="write run.csv, can.log and mavlink.tlog here")
     r.add_argument("--signing-passphrase", metavar="TEXT",
                    help="MAVLink 2 signing: the key is SHA-256 of this (MAVProxy: signing key TEXT)")
@@ -538,6 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
+        check_options(args)
         return args.func(args)
     except (ConfigError, UsageError, OutputError, BusSpecError) as e:
         print(f"auvemu: error: {e}", file=sys.stderr)

@@ -219,3 +219,40 @@ def test_a_leg_without_a_step_shows_dashes_not_never(tmp_path):
     assert "never" not in row and row.split()[2:5] == ["-", "-", "-"]
     leg = json.loads(auvemu("mission", f, "--json").stdout)["legs"][0]
     assert leg["settling_time_2pct_s"] is None and leg["overshoot_pct"] is None
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--speedup", "0"], "--speedup 0: expected a finite number > 0 of times real time"),
+    (["run", "--speedup", "nan"], "--speedup nan: expected a finite number > 0 of times real time"),
+    (["run", "--speedup", "-2"], "--speedup -2: expected a finite number > 0 of times real time"),
+    (["run", "--duration", "inf"], "--duration inf: expected a finite number > 0 of simulated seconds"),
+    (["run", "--duration", "-1"], "--duration -1: expected a finite number > 0 of simulated seconds"),
+    (["plant", "--can", "virtual", "--speedup", "0"], "--speedup 0: expected a finite number > 0 of times real time"),
+    (["autopilot", "--can", "virtual", "--lockstep", "--wait", "nan"], "--wait nan: expected a finite number > 0"),
+    (["bench", "--repeats", "0"], "--repeats 0: expected a finite number > 0 of runs per figure"),
+    (["bench", "--realtime", "-1"], "--realtime -1: expected a finite number ≥ 0 of seconds"),
+])
+def test_impossible_numeric_options_are_usage_errors_not_bugs(args, message):
+    """Regression: `--speedup 0` and `--duration nan` ended in "internal error" (exit 3), and
+    `--duration -1` ran for no time at all and said nothing."""
+    r = auvemu(*args, "--params", "none", check=False) if args[0] == "run" else auvemu(*args, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith(f"auvemu: error: {message}") and r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("command", ["run", "mission"])
+def test_an_output_that_cannot_be_written_is_refused_before_the_run(tmp_path, command):
+    out = tmp_path / "no" / "such" / "dir" / "x.png"
+    args = (["run", "--mission", MISSIONS / "paper_step.yaml", "--lockstep", "--duration", "5", "--params", "none"]
+            if command == "run" else ["mission", MISSIONS / "paper_step.yaml"])
+    r = auvemu(*args, "--plot", out, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: --plot {out}: no such directory {out.parent}\n"
+
+
+def test_run_with_an_empty_mission_file_is_refused(tmp_path):
+    f = tmp_path / "empty.yaml"
+    f.write_text("name: empty\n")
+    r = auvemu("run", "--mission", f, "--lockstep", "--duration", "5", "--params", "none", check=False)
+    assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
+    assert r.stderr.startswith(f"auvemu: error: {f}: items: the mission has no items")
