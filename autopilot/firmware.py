@@ -191,7 +191,8 @@ class Firmware:
         if self.gcs_failsafe:
             self.gcs_failsafe = self.failsafe_neutral = False
             if self.mode == ModeId.FAILSAFE:
-                self._pending_mode = self._mode_before_failsafe or ModeId.HEADING_HOLD
+                back = self._mode_before_failsafe
+                self._pending_mode = back if back is not None else ModeId.HEADING_HOLD
             self._mode_before_failsafe = None
 
     def set_mode(self, mode: ModeId, now_s: float) -> str | None:
@@ -215,6 +216,16 @@ class Firmware:
             return None
         self._pending_mode = None  # this request supersedes one the firmware had queued
         return self._enter_mode(mode, est, now_s)
+
+    @property
+    def intended_mode(self) -> ModeId:
+        """The mode the vehicle is in, or is heading for: during a ground-station failsafe the one
+        it takes when the failsafe clears; before the first valid estimate one still to be entered."""
+        if self.gcs_failsafe and self.mode == ModeId.FAILSAFE and self._mode_before_failsafe is not None:
+            return self._mode_before_failsafe
+        if self._pending_mode is not None:
+            return self._pending_mode
+        return self.mode
 
     def set_heading(self, heading_rad: float, direction: int = 0, max_rate_radps: float | None = None) -> str | None:
         """A ground station's heading setpoint; None if taken, else why it was refused.

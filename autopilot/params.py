@@ -164,7 +164,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("HSM_REF_RATE", 5.0, "deg/s", 0.1, 30, "hosmc.reference_rate_dps",
        "reference filter: largest turn rate it asks for"),
     _p("HSM_POLE", 1.0, "rad/s", 0.01, 10, "hosmc.sliding_pole",
-       "sliding-mode dynamics: triple pole of the error on the surface"),
+       "sliding-mode dynamics λ: on the surface the heading error has a double pole at −λ"),
     _p("HSM_BETA", 1.0, "1/s", 1e-3, 100, "hosmc.beta", "s_c = ṡ + β s"),
     _p("HSM_K_SW", 0.3, "rad/s", 0, 10, "hosmc.k_switch", "switching gain on sat(s_c/Φ)"),
     _p("HSM_PHI", 0.02, "", 1e-6, 10, "hosmc.phi", "boundary layer Φ of s_c"),
@@ -286,10 +286,12 @@ class Params:
 
     The values given at construction are the ones the firmware starts with: a parameter that
     takes effect at the next start (`reboot_required`) keeps its value from then in `active`,
-    while a write changes only the value stored for the next start. Read-only parameters never
+    while a write changes only the value stored for the next start. `boot` gives other values in
+    effect instead (a trial set of a running vehicle, whose pending values differ from them). Read-only parameters never
     change: they keep their table value whatever is written or loaded."""
 
-    def __init__(self, table: Iterable[ParamDef] = PARAMS, values: Mapping[str, float | int] | None = None) -> None:
+    def __init__(self, table: Iterable[ParamDef] = PARAMS, values: Mapping[str, float | int] | None = None, *,
+                 boot: Mapping[str, float | int] | None = None) -> None:
         self.table: tuple[ParamDef, ...] = tuple(table)
         self._defs = {p.name: p for p in self.table}
         self._values: dict[str, float | int] = {p.name: p.default for p in self.table}
@@ -300,7 +302,10 @@ class Params:
         self.check: Callable[["Params"], str | None] | None = None
         for name, value in (values or {}).items():
             self.set(name, value, allow_readonly=True)
-        self._boot = {p.name: self._values[p.name] for p in self.table if p.reboot_required}
+        # the values in effect of the parameters that take effect at the next start: `boot`'s
+        # (a trial set for a running vehicle: what it started with), else the ones given
+        boot = boot or {}
+        self._boot = {p.name: boot.get(p.name, self._values[p.name]) for p in self.table if p.reboot_required}
 
     def active(self, name: str) -> float | int:
         """The value in effect now: for a parameter that takes effect at the next start, the one
@@ -310,9 +315,7 @@ class Params:
     def with_values(self, values: Mapping[str, float | int]) -> "Params":
         """A copy with `values` set unchecked (for trying a change): the same values in effect
         (`active`), no joint check installed."""
-        trial = Params(self.table, {**self._values, **values})
-        trial._boot = dict(self._boot)
-        return trial
+        return Params(self.table, {**self._values, **values}, boot=self._boot)
 
     def __getitem__(self, name: str) -> float | int:
         return self._values[name]

@@ -102,6 +102,7 @@ class Emulator:
                 self.sim.firmware, self.sim.frame, list(mavlink), boot_unix_s=self.sim.scheduler.boot_unix_s,
                 tlog=self.log_dir / "mavlink.tlog" if self.log_dir else None,
                 signing_passphrase=signing_passphrase, param_store=self.store, mission_store=self.mission_store,
+                start_values=self.cfg.params,  # without the stored file: what PREFLIGHT_STORAGE reset returns to
             )
         except Exception:
             self.sim.close()

@@ -100,6 +100,8 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     home = home or file_home or (defaults.home_lat_deg, defaults.home_lon_deg)
     try:
         atomic_write(dst, render(mission, kind_of(dst), home))
+    except MissionFileError as e:  # e.g. a north/east waypoint that has no latitude from this home
+        raise UsageError(f"{src}: {e} (writing {dst})") from None
     except OSError as e:
         raise UsageError(f"{dst}: cannot write: {e.strerror or e}") from None
     print(f"wrote {len(mission.items)} items to {dst}")

@@ -51,6 +51,7 @@ class Leaf:
     choices: tuple = ()
     nullable: bool = False  # null allowed (meaning stated in doc)
     doc: str = ""
+    required: bool = False  # must be given even though null is allowed (a null that must be said)
 
     def allowed(self) -> str:
         if self.kind == "choice":
@@ -229,8 +230,8 @@ ITEM_SCHEMAS = {
         "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
         "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
     },
-    "speed": {"speed_mps": Leaf("float", None, 0.0, 3.0, "m/s", nullable=True,
-                                doc="null: no change (MAV_CMD_DO_CHANGE_SPEED with speed −1)")},
+    "speed": {"speed_mps": Leaf("float", None, 0.0, 3.0, "m/s", nullable=True, required=True,
+                                doc="no change, MAVLink's speed -1")},
     "hold": {
         "hold_s": Leaf("float", None, 0.01, 1e6, "s"),
         "command": Leaf("choice", "loiter_time", choices=("loiter_time", "delay"), doc="the MAVLink command"),
@@ -356,11 +357,18 @@ class StrictLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-StrictLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+.0123456789"),
-)
+# YAML 1.2's exponent floats without a dot, which YAML 1.1 (PyYAML) reads as strings
+_EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+.0123456789"))
+
+
+class StrictDumper(yaml.SafeDumper):
+    """`yaml.SafeDumper` that writes what `StrictLoader` reads back the same: a string that looks
+    like an exponent float (`2e3`, `.5e3`) is quoted; plain SafeDumper leaves it bare, which
+    StrictLoader reads as a number. Use it for every YAML the project writes."""
+
+
+StrictDumper.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+.0123456789"))
 
 
 def read_yaml(path: str | Path) -> dict:
@@ -486,7 +494,7 @@ def _check_items(data: Any, source: str) -> list[tuple[str, dict]]:
         values = _check_tree(body, ITEM_SCHEMAS[kind], source, f"{path}.{kind}")
         for k, leaf in ITEM_SCHEMAS[kind].items():
             if k not in values:
-                if leaf.default is None and (not leaf.nullable or (kind, k) == ("speed", "speed_mps")):
+                if leaf.required or (leaf.default is None and not leaf.nullable):
                     raise ConfigError(f"{source}: {path}.{kind}.{k}: missing; expected {leaf.allowed()}")
                 values[k] = leaf.default
         if kind == "waypoint":

@@ -864,9 +864,7 @@ class _Snapshot:
 
     def with_values(self, values: dict) -> Params:
         """A trial set: the expected values with `values`, the boot values in effect."""
-        trial = Params(values={**self._values, **values})
-        trial._boot = dict(self._boot)
-        return trial
+        return Params(values={**self._values, **values}, boot=self._boot)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,7 +9,8 @@ mission item:
                  "until settled"
     waypoint  ⇄  MAV_CMD_NAV_WAYPOINT (16): p2 acceptance radius [m] (0 = GUID_WP_RADIUS), in a
                  global frame (latitude/longitude, z = −depth) or MAV_FRAME_LOCAL_NED (north/east
-                 metres about home)
+                 metres about home; read from any file, but written to .plan and WPL files as
+                 latitude/longitude, which every ground station reads right: see `geodetic`)
     speed     ⇄  MAV_CMD_DO_CHANGE_SPEED (178): p2 speed [m/s], or −1 for no change (common.xml;
                  the model's speed None)
     hold      ⇄  MAV_CMD_NAV_LOITER_TIME (19) or MAV_CMD_NAV_DELAY (93): p1 time [s]
@@ -25,9 +26,12 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
+from autopilot.geo import LocalFrame
 from autopilot.mission import HeadingLeg, Hold, Mission, MissionItem, SpeedChange, Waypoint
 from bridge.files import TextFileError, one_line, read_utf8, show
 
@@ -108,8 +112,24 @@ def to_item(item: MissionItem) -> RawItem:
     raise TypeError(f"not a mission item: {item!r}")
 
 
-def from_item(raw: RawItem) -> MissionItem:
-    """The model's item for a MAVLink one, or ItemError with the result code and why."""
+def shortest_float32(x: float) -> float:
+    """A float32 value as the shortest decimal that is the same float32 (1.7999999523162842, the
+    float32 nearest 1.8, as 1.8): what a ground station meant when it sent it. Other values (not
+    finite, or not a float32) are returned as they are."""
+    if not math.isfinite(x) or abs(x) > 3.4028234663852886e38 or float(np.float32(x)) != x:
+        return x
+    return float(np.format_float_scientific(np.float32(x), unique=True))
+
+
+def from_item(raw: RawItem, *, float32: bool = False) -> MissionItem:
+    """The model's item for a MAVLink one, or ItemError with the result code and why.
+
+    float32: the item came over MAVLink, whose param1..4 and z are float32 — each is read as the
+    shortest decimal that is the same float32 (DO_CHANGE_SPEED 1.8, not 1.7999999523162842).
+    MISSION_ITEM_INT's x and y are integers (degrees × 1e7, metres × 1e4), exact as they are."""
+    if float32:
+        raw = replace(raw, p1=shortest_float32(raw.p1), p2=shortest_float32(raw.p2), p3=shortest_float32(raw.p3),
+                      p4=shortest_float32(raw.p4), z=shortest_float32(raw.z))
     c = raw.command
     name = COMMAND_NAMES.get(c, f"command {c}")
     if c not in COMMAND_NAMES:
@@ -219,7 +239,9 @@ def to_yaml(mission: Mission, home: tuple[float, float] | None = None) -> str:
     if home is not None:
         doc["home"] = {"lat_deg": home[0], "lon_deg": home[1]}
     doc["items"] = [item_to_yaml(i) for i in mission.items]
-    return yaml.safe_dump(doc, sort_keys=False, allow_unicode=True)
+    from bridge.config import StrictDumper  # config imports this module
+
+    return yaml.dump(doc, Dumper=StrictDumper, sort_keys=False, allow_unicode=True)
 
 
 # ---- QGroundControl .plan -------------------------------------------------------------------------
@@ -437,9 +459,35 @@ class MissionStore:
             return False
 
 
+def geodetic(mission: Mission, home: tuple[float, float]) -> Mission:
+    """The mission with its north/east waypoints as latitude/longitude about `home` (altitude
+    relative to home, as MAV_FRAME_LOCAL_NED's z is).
+
+    Ground stations (MAVProxy's wp load, QGroundControl) put a file's x/y into MISSION_ITEM_INT
+    as degrees × 1e7 whatever the frame, while MAV_FRAME_LOCAL_NED carries metres × 1e4: a
+    frame-1 waypoint of 250 m went out as 2.5e9 (beyond int32: the upload stalled) and 100 m
+    arrived as 100 km. In latitude/longitude every ground station reads a waypoint right."""
+    frame = LocalFrame(*home)
+    items = []
+    for n, item in enumerate(mission.items):
+        if isinstance(item, Waypoint) and item.local:
+            lat, lon = frame.to_geodetic(item.north_m, item.east_m)
+            if not -90.0 <= lat <= 90.0:
+                raise MissionFileError(f"items[{n}]: waypoint north {item.north_m!r} m, east {item.east_m!r} m: "
+                                       f"beyond a pole from home {home[0]:g}, {home[1]:g}; expected a latitude "
+                                       "in -90..90")
+            lon = (lon + 180.0) % 360.0 - 180.0
+            item = Waypoint(lat_deg=lat, lon_deg=lon, radius_m=item.radius_m, depth_m=item.depth_m)
+        items.append(item)
+    return Mission(tuple(items), mission.name)
+
+
 def render(mission: Mission, kind: str, home: tuple[float, float]) -> str:
+    """A mission file's text. YAML keeps north/east waypoints as they are; the ground-station
+    formats (.plan, WPL) get them as latitude/longitude about `home` (see `geodetic`). The
+    vehicle's own store (MissionStore) keeps every item in the frame it was uploaded in."""
     if kind == "yaml":
         return to_yaml(mission, home)
     if kind == "plan":
-        return to_plan(mission, home)
-    return to_wpl(mission)
+        return to_plan(geodetic(mission, home), home)
+    return to_wpl(geodetic(mission, home))

@@ -5,8 +5,10 @@
   (TYPE is MAV_PARAM_TYPE: 9 REAL32, 6 INT32).
 
 The stored file holds only what a ground station changed (PARAM_SET, `auvemu params import`), on
-top of the configuration; it is written atomically (a temporary file in the same directory, fsync,
-rename), so a crash mid-write leaves the previous or the new version, never a mix. Reading is
+top of the configuration; values giving a node-ID parameter the node ID of another one, new or
+already stored, are refused before anything is written (`ParamStore.remember`). It is written
+atomically (a temporary file in the same directory, fsync, rename), so a crash mid-write leaves
+the previous or the new version, never a mix. Reading is
 strict: a bad line is a one-line error naming the file, the line, the parameter, the value and
 what is allowed. Two node-ID parameters with the same node ID are refused the same way. A read-only
 parameter (a file exported with every parameter lists them) is never loaded: at its own value it is
@@ -237,7 +239,21 @@ class ParamStore:
         return dict(self.values)
 
     def remember(self, items: Iterable[tuple[str, float | int]]) -> None:
-        self.values.update(items)
+        """Add values to the stored ones (`save` writes them). Two node-ID parameters with the same
+        node ID among the stored and the new values together are refused (ParamFileError, one line
+        naming both and the ID) and nothing changes: a file with them would never load again."""
+        new = dict(items)
+        clash = node_id_clash({**self.values, **new})
+        if clash is not None:
+            a, b, node = clash
+            where = str(self.path) if self.path is not None else "the stored parameters"
+            if a in new and b in new:
+                raise ParamFileError(f"{where}: {a} and {b} would both be {node}; "
+                                     "every node on the bus needs its own node ID; nothing stored")
+            given, held = (a, b) if a in new else (b, a)
+            raise ParamFileError(f"{where}: {given} {node} clashes with {held} {node}, already stored there; "
+                                 "every node on the bus needs its own node ID; nothing stored")
+        self.values.update(new)
 
     def forget(self) -> None:
         self.values.clear()

@@ -112,7 +112,12 @@ def test_bench_prints_json_and_writes_its_report(tmp_path):
 
 
 def test_unwritable_output_is_a_one_line_error(tmp_path):
-    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", tmp_path / "no" / "such" / "dir.csv", check=False)
+    missing = tmp_path / "no" / "such" / "dir.csv"
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", missing, check=False)
+    assert r.returncode == 2  # refused before the run
+    assert r.stderr == f"auvemu: error: --log {missing}: no such directory {missing.parent}\n"
+    (tmp_path / "taken").mkdir()  # the directory is there, but the name is a directory: found at writing
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", tmp_path / "taken", check=False)
     assert r.returncode == 2
     assert r.stderr.startswith("auvemu: error: ") and r.stderr.count("\n") == 1
     assert "cannot write the log" in r.stderr
@@ -256,3 +261,13 @@ def test_run_with_an_empty_mission_file_is_refused(tmp_path):
     r = auvemu("run", "--mission", f, "--lockstep", "--duration", "5", "--params", "none", check=False)
     assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
     assert r.stderr.startswith(f"auvemu: error: {f}: items: the mission has no items")
+
+
+def test_convert_of_a_waypoint_with_no_latitude_from_home_is_one_line(tmp_path):
+    """Ground-station files hold latitude/longitude: 150 km north of a home at 89° is past the pole."""
+    src, dst = tmp_path / "pole.yaml", tmp_path / "pole.plan"
+    src.write_text("name: pole\nhome: {lat_deg: 89, lon_deg: 0}\nitems:\n  - waypoint: {north_m: 150000, east_m: 0}\n")
+    r = auvemu("mission", "convert", src, dst, check=False)
+    assert r.returncode == 2 and not dst.exists()
+    assert r.stderr == (f"auvemu: error: {src}: items[0]: waypoint north 150000.0 m, east 0.0 m: beyond a pole "
+                        f"from home 89, 0; expected a latitude in -90..90 (writing {dst})\n")

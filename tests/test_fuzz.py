@@ -724,3 +724,14 @@ def test_error_messages_keep_their_shape_for_ordinary_mistakes(tmp_yaml):
         with pytest.raises(config.ConfigError, match=None) as e:
             config.load(mission=tmp_yaml(text))
         assert expected in str(e.value)
+
+
+def test_the_oracles_trial_set_keeps_the_boot_values_in_effect():
+    """The oracle's snapshot builds its trial set as Params does (`boot=`): a pending full scale
+    is not taken for the one in effect, so a travel beyond the servo's is predicted refused."""
+    values = {**Params().as_dict(), "RUD_SCALE_DEG": 40.0}
+    snap = fuzz._Snapshot(values, {"RUD_SCALE_DEG": 20.0})
+    trial = snap.with_values({"RUD_LIMIT_DEG": 30.0})
+    assert trial["RUD_LIMIT_DEG"] == 30.0 and trial.active("RUD_SCALE_DEG") == 20.0
+    assert fuzz.predicted_param_value(snap, "RUD_LIMIT_DEG", 30.0, M.MAV_PARAM_TYPE_REAL32, 50) is None
+    assert fuzz.predicted_param_value(snap, "RUD_LIMIT_DEG", 15.0, M.MAV_PARAM_TYPE_REAL32, 50) == 15.0

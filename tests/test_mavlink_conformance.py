@@ -219,6 +219,39 @@ def test_a_retransmission_counts_only_within_its_time_window_and_from_its_sender
         other.close()
 
 
+def test_a_retransmission_after_other_commands_is_still_not_acted_on_twice(mav_client):
+    """Regression: only a sender's latest command was remembered, so QGC's retransmission of a
+    relative turn after another command in flight turned the vehicle a second time."""
+    c = mav_client
+    guided_armed(c)
+    psi = math.degrees(c.emu.firmware.setpoint_rad)
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 10, 0, 1, 1).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 10, 0, 1, 1, confirmation=1).result == M.MAV_RESULT_ACCEPTED
+    assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(psi + 10, abs=0.5)
+    # two commands in flight, both retransmitted, interleaved: each acted on once
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 5, 0, 1, 1).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_DO_CHANGE_SPEED, 0, 1.2).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 5, 0, 1, 1, confirmation=1).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_DO_CHANGE_SPEED, 0, 1.2, confirmation=1).result == M.MAV_RESULT_ACCEPTED
+    assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(psi + 15, abs=0.5)
+    # a different turn is a new command, and so is the first one repeated after it
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 5, 0, -1, 1, confirmation=2).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_CONDITION_YAW, 5, 0, 1, 1, confirmation=3).result == M.MAV_RESULT_ACCEPTED
+    assert math.degrees(c.emu.firmware.setpoint_rad) == pytest.approx(psi + 15, abs=0.5)
+
+
+def test_the_retransmission_table_is_bounded(mav_client):
+    c = mav_client
+    commands = c.emu.vehicle.commands
+    for i in range(commands.HISTORY + 40):  # as many command IDs as a fuzzer likes: UNSUPPORTED each
+        c.mav.command_long_send(1, 1, 40000 + i, 0, 0, 0, 0, 0, 0, 0, 0)
+    c.mark()
+    c.step(0.2)
+    assert len(commands._latest) == commands.HISTORY
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED  # still answered
+
+
 def test_mode_arm_and_yaw_back_to_back_in_one_tick(mav_client):
     """The README's pymavlink example in real time: DO_SET_MODE GUIDED, ARM and CONDITION_YAW sent
     together reach the vehicle in one tick; the mode counts from its ACK, so the yaw is taken."""
@@ -523,6 +556,22 @@ def test_telemetry_matches_the_vehicle(mav_client):
     assert c.wait("NAV_CONTROLLER_OUTPUT").nav_bearing == 60
 
 
+def test_servo_output_raw_scales_by_the_full_scale_in_effect_not_the_pending_one(mav_client):
+    """Regression: SERVO_OUTPUT_RAW divided by a RUD_SCALE_DEG written for the next start, while
+    the servo still reads the firmware's ±1 with the full scale it started with."""
+    c = mav_client
+    c.mav.param_set_send(1, 1, b"RUD_SCALE_DEG", 40.0, M.MAV_PARAM_TYPE_REAL32)
+    guided_armed(c)
+    assert c.emu.params["RUD_SCALE_DEG"] == 40.0 and c.emu.params.active("RUD_SCALE_DEG") == 20.0
+    c.command(M.MAV_CMD_CONDITION_YAW, 90, 0, 1, 1)
+    c.step(1.0)
+    c.mark()
+    raw = c.wait("SERVO_OUTPUT_RAW").servo1_raw
+    rudder_deg = math.degrees(c.emu.firmware.status.rudder_cmd_rad)
+    assert abs(rudder_deg) > 5  # turning
+    assert raw == pytest.approx(1500 + 500 * rudder_deg / 20.0, abs=5)
+
+
 def test_sys_status_reflects_bus_health(mav_client):
     from bridge.mavlink.telemetry import NODE_SENSOR_BITS
 
@@ -576,6 +625,31 @@ def test_gcs_failsafe_on_heartbeat_loss_and_recovery(mav_client):
     c.step(1.5)
     assert c.emu.firmware.mode == ModeId.GUIDED and not c.emu.firmware.gcs_failsafe
     assert any("Failsafe cleared" in t for t in statustexts(c))
+
+
+def test_current_mode_during_a_failsafe_intends_the_mode_it_returns_to(mav_client):
+    """Regression: a mode accepted during a ground-station failsafe (the one to return to) was
+    reported as intended FAILSAFE; HEADING_HOLD (custom mode 0) must count too."""
+    c = mav_client
+    guided_armed(c)
+    c.heartbeat = False
+    c.step(c.emu.params["FS_GCS_TIMEOUT"] + 1.5)
+    assert c.emu.firmware.mode == ModeId.FAILSAFE
+    c.mark()
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_CURRENT_MODE).result == M.MAV_RESULT_ACCEPTED
+    m = c.wait("CURRENT_MODE", timeout_s=0.1)
+    assert (m.custom_mode, m.intended_custom_mode) == (ModeId.FAILSAFE, ModeId.GUIDED)
+    for mode in (ModeId.HEADING_HOLD, ModeId.GUIDED, ModeId.HEADING_HOLD):
+        c.mark()
+        assert c.command(M.MAV_CMD_DO_SET_MODE, 1, int(mode)).result == M.MAV_RESULT_ACCEPTED
+        m = c.wait("CURRENT_MODE", timeout_s=0.5)  # sent when the intended mode changes
+        assert (m.custom_mode, m.intended_custom_mode) == (ModeId.FAILSAFE, mode)
+    c.heartbeat = True
+    c.mark()
+    c.step(1.5)
+    assert c.emu.firmware.mode == ModeId.HEADING_HOLD
+    m = c.messages("CURRENT_MODE")[-1]
+    assert (m.custom_mode, m.intended_custom_mode) == (ModeId.HEADING_HOLD, ModeId.HEADING_HOLD)
 
 
 @pytest.mark.parametrize("action, expect", [("neutral", "neutral"), ("disarm", "disarm")])

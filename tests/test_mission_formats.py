@@ -1,10 +1,13 @@
 """One mission model, every format: YAML, QGroundControl .plan, QGC WPL 110 and MAVLink items.
-Round trips are lossless for what each format holds (property tests), and bad files fail with
-one line naming the file, the place and what is wrong."""
+Round trips are lossless for what each format holds (property tests) — north/east waypoints,
+which the ground-station formats hold as latitude/longitude about home, are compared by
+position — and bad files fail with one line naming the file, the place and what is wrong."""
 
 from __future__ import annotations
 
+import json
 import math
+import struct
 import subprocess
 import sys
 
@@ -12,8 +15,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from autopilot.geo import LocalFrame
 from autopilot.mission import HeadingLeg, Hold, Mission, SpeedChange, Waypoint
 from bridge import missionfile as MF
+from bridge.config import ITEM_SCHEMAS, ConfigError
 from conftest import MISSIONS, ROOT
 
 HOME = (36.8030, -121.8800)
@@ -47,35 +52,167 @@ def canonical(m: Mission):
     return tuple(m.items)
 
 
+FRAME = LocalFrame(*HOME)
+
+
+def assert_same_after_conversion(back: Mission, mission: Mission) -> None:
+    """`back` is `mission` item for item, exactly, except north/east waypoints: the ground-station
+    formats hold those as latitude/longitude about home (MF.geodetic), so they come back as
+    global waypoints, compared here by position after conversion back to north/east (within
+    1 mm), and exactly in everything else."""
+    assert len(back.items) == len(mission.items)
+    for n, (b, m) in enumerate(zip(back.items, mission.items)):
+        if isinstance(m, Waypoint) and m.local:
+            assert isinstance(b, Waypoint) and not b.local, f"item {n}: {b}"
+            north, east = FRAME.to_local(b.lat_deg, b.lon_deg)
+            assert abs(north - m.north_m) <= 1e-3 and abs(east - m.east_m) <= 1e-3, f"item {n}: {b} for {m}"
+            assert (b.radius_m, b.depth_m, b.altitude_frame) == (m.radius_m, m.depth_m, "relative"), f"item {n}"
+        else:
+            assert b == m, f"item {n}"
+
+
 @PROFILE
 @given(missions)
-def test_yaml_plan_yaml_is_lossless(tmp_path_factory, mission):
+def test_yaml_plan_yaml_round_trip(tmp_path_factory, mission):
+    """YAML → .plan → YAML as `auvemu mission convert` does it: lossless for every item but
+    north/east waypoints, which the .plan holds as latitude/longitude (compared by position)."""
     d = tmp_path_factory.mktemp("rt")
-    y, p = d / "a.yaml", d / "a.plan"
-    y.write_text(MF.to_yaml(mission, HOME))
+    y, p, y2 = d / "a.yaml", d / "a.plan", d / "b.yaml"
+    y.write_text(MF.render(mission, "yaml", HOME))
     first, _ = MF.read_mission(y)
-    p.write_text(MF.to_plan(first, HOME))
+    assert canonical(first) == canonical(mission)  # YAML keeps north/east as they are
+    p.write_text(MF.render(first, "plan", HOME))
     back, home = MF.read_mission(p)
-    assert canonical(back) == canonical(first) == canonical(mission)
     assert home == HOME
+    assert_same_after_conversion(back, mission)
+    y2.write_text(MF.render(back, "yaml", home))
+    assert canonical(MF.read_mission(y2)[0]) == canonical(back)
 
 
 @PROFILE
 @given(missions)
-def test_yaml_wpl_yaml_is_lossless(tmp_path_factory, mission):
+def test_yaml_wpl_yaml_round_trip(tmp_path_factory, mission):
+    """YAML → WPL → YAML: as for .plan (a WPL file has no home: it is the one given to render)."""
     d = tmp_path_factory.mktemp("rt")
-    y, w = d / "a.yaml", d / "a.waypoints"
-    y.write_text(MF.to_yaml(mission, HOME))
+    y, w, y2 = d / "a.yaml", d / "a.waypoints", d / "b.yaml"
+    y.write_text(MF.render(mission, "yaml", HOME))
     first, _ = MF.read_mission(y)
-    w.write_text(MF.to_wpl(first))
+    w.write_text(MF.render(first, "wpl", HOME))
     back, _ = MF.read_mission(w)
-    assert canonical(back) == canonical(mission)
+    assert_same_after_conversion(back, mission)
+    y2.write_text(MF.render(back, "yaml", HOME))
+    assert canonical(MF.read_mission(y2)[0]) == canonical(back)
+
+
+@PROFILE
+@given(missions)
+def test_the_vehicles_store_and_frame_one_files_are_lossless(tmp_path_factory, mission):
+    """The vehicle's mission store (to_plan as it is) keeps every item in its own frame, north/east
+    waypoints in MAV_FRAME_LOCAL_NED; .plan and WPL files with frame-1 items, made elsewhere, are
+    read exactly."""
+    d = tmp_path_factory.mktemp("rt")
+    p, w = d / "a.plan", d / "a.waypoints"
+    p.write_text(MF.to_plan(mission, HOME))
+    w.write_text(MF.to_wpl(mission))
+    assert canonical(MF.read_mission(p)[0]) == canonical(MF.read_mission(w)[0]) == canonical(mission)
+
+
+def test_north_east_waypoints_are_written_as_latitude_longitude_for_ground_stations(tmp_path):
+    """Regression: `mission convert` wrote north/east waypoints in MAV_FRAME_LOCAL_NED. MAVProxy's
+    wp load and QGC scale a file's x/y by 1e7 whatever the frame, the vehicle reads frame 1 as
+    metres × 1e4: 250 m overflowed int32, 100 m arrived as 100 km."""
+    mission = Mission((Waypoint(north_m=250.0, east_m=-60.0, radius_m=4.0, depth_m=2.0), SpeedChange(1.2),
+                       Waypoint(lat_deg=36.81, lon_deg=-121.87)))
+    lat, lon = FRAME.to_geodetic(250.0, -60.0)
+    wpl = MF.render(mission, "wpl", HOME).splitlines()
+    assert wpl[1].split("\t") == ["0", "1", "3", "16", "0.0", "4.0", "0.0", "nan", repr(lat), repr(lon), "-2.0", "1"]
+    plan = json.loads(MF.render(mission, "plan", HOME))["mission"]["items"]
+    assert (plan[0]["frame"], plan[0]["params"][4:]) == (3, [lat, lon, -2.0])
+    assert [i["frame"] for i in plan] == [3, 2, 3]
+    assert "north_m: 250.0" in MF.render(mission, "yaml", HOME)  # YAML keeps north/east
+    assert MF.to_plan(mission, HOME).count('"frame": 1,') == 1  # the vehicle's store keeps frame 1
+    with pytest.raises(MF.MissionFileError, match=r"items\[0\]: waypoint north 250000\.0 m, east 0\.0 m: beyond"):
+        MF.render(Mission((Waypoint(north_m=250_000.0, east_m=0.0),)), "wpl", (89.0, 0.0))
+
+
+def test_frame_one_waypoints_in_files_made_elsewhere_are_read(tmp_path):
+    wpl = tmp_path / "w.waypoints"
+    wpl.write_text("QGC WPL 110\n0\t1\t1\t16\t0\t0\t0\t0\t100.5\t-20.25\t-3\t1\n")
+    plan = tmp_path / "p.plan"
+    plan.write_text(json.dumps({"fileType": "Plan", "mission": {"items": [
+        {"type": "SimpleItem", "command": 16, "frame": 1, "params": [0, 0, 0, None, 100.5, -20.25, -3]}]}}))
+    expected = (Waypoint(north_m=100.5, east_m=-20.25, depth_m=3.0),)
+    assert MF.read_mission(wpl)[0].items == MF.read_mission(plan)[0].items == expected
 
 
 @PROFILE
 @given(st.one_of(items, st.just(SpeedChange(None))))
 def test_mavlink_items_round_trip(item):
     assert MF.from_item(MF.to_item(item)) == item
+
+
+F32 = struct.Struct("<f")
+
+
+def f32(x: float) -> float:
+    """x as MAVLink's float32 params carry it."""
+    return F32.unpack(F32.pack(x))[0]
+
+
+def test_mavlink_float32_params_are_read_as_the_decimal_that_was_meant(tmp_path):
+    """Regression: an uploaded DO_CHANGE_SPEED 1.8 (float32 on the wire: 1.7999999523162842) was
+    stored, and written to .plan and YAML, as 1.7999999523162842. Params 1–4 and z are read as
+    the shortest decimal that is the same float32; MISSION_ITEM_INT's integer x/y (× 1e-7) are
+    exact and stay as they are; files (float64) are read exactly."""
+    assert f32(1.8) == 1.7999999523162842
+    speed = MF.from_item(MF.RawItem(178, 2, 1.0, f32(1.8), -1.0), float32=True)
+    assert speed == SpeedChange(1.8)
+    assert MF.from_item(MF.RawItem(178, 2, 1.0, f32(1.8), -1.0)) == SpeedChange(1.7999999523162842)  # files
+    leg = MF.from_item(MF.RawItem(115, 2, f32(33.3), f32(2.2), 1.0, 0.0, 0.0, 0.0, f32(12.7)), float32=True)
+    assert leg == HeadingLeg(33.3, 12.7, 2.2, 1)
+    assert MF.from_item(MF.RawItem(19, 2, f32(0.1)), float32=True) == Hold(0.1)
+    lat, lon = 368030123 / 1e7, -1218800007 / 1e7  # MISSION_ITEM_INT x, y
+    wp = MF.from_item(MF.RawItem(16, 3, 0.0, f32(2.3), 0.0, math.nan, lat, lon, f32(-1.1)), float32=True)
+    assert wp == Waypoint(lat_deg=lat, lon_deg=lon, radius_m=2.3, depth_m=1.1)
+    assert wp.lat_deg == 36.8030123 and f32(lat) != lat  # not squeezed through float32
+    mission = Mission((speed, leg, wp))
+    assert "1.79999" not in MF.to_plan(mission, HOME) and "1.79999" not in MF.to_yaml(mission, HOME)
+    assert "speed_mps: 1.8\n" in MF.to_yaml(mission, HOME)
+
+
+def test_a_speed_uploaded_over_mavlink_is_stored_as_sent(tmp_path):
+    """End to end: DO_CHANGE_SPEED 1.8 uploaded as MISSION_ITEM_INT is kept (model, .plan store)
+    as 1.8, not 1.7999999523162842."""
+    from bridge.api import Emulator
+    from bridge.mavlink.dialect import mavlink as M
+    from bridge.testing import MavClient
+    from test_mission_protocol import upload
+
+    store = tmp_path / "mission.plan"
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "p.parm", mission_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.wait("HEARTBEAT")
+        item = dict(seq=0, frame=M.MAV_FRAME_MISSION, command=M.MAV_CMD_DO_CHANGE_SPEED, current=1, autocontinue=1,
+                    param1=1, param2=1.8, param3=-1, param4=0, x=0, y=0, z=0.0)
+        assert upload(c, [item]).type == M.MAV_MISSION_ACCEPTED
+        assert emu.firmware.mission.items == (SpeedChange(1.8),)
+    assert MF.read_mission(store)[0].items == (SpeedChange(1.8),)
+
+
+@settings(max_examples=300, derandomize=True, deadline=None)
+@given(st.floats(width=32))
+def test_shortest_float32_is_the_same_float32(x):
+    y = MF.shortest_float32(x)
+    assert (math.isnan(x) and math.isnan(y)) or (f32(y) == x and len(repr(y)) <= len(repr(x)))
+
+
+def test_a_required_nullable_leaf():
+    """speed_mps may be null (no change) but must be given: `required`, not a special case."""
+    leaf = ITEM_SCHEMAS["speed"]["speed_mps"]
+    assert leaf.required and leaf.nullable and leaf.coerce(None) is None
+    assert not any(lf.required for kind, tree in ITEM_SCHEMAS.items() for k, lf in tree.items()
+                   if (kind, k) != ("speed", "speed_mps"))
 
 
 def test_a_speed_change_of_minus_one_means_no_change(tmp_path):
@@ -94,8 +231,10 @@ def test_a_speed_change_of_minus_one_means_no_change(tmp_path):
     assert MF.read_mission(yml)[0].items == mission.items
     missing = tmp_path / "m.yaml"  # null must be said: a speed item without speed_mps is an error
     missing.write_text("items:\n  - speed: {}\n")
-    with pytest.raises(Exception, match=r"items\[0\]\.speed\.speed_mps: missing"):
+    with pytest.raises(ConfigError) as e:
         MF.read_mission(missing)
+    assert str(e.value) == (f"{missing}: items[0].speed.speed_mps: missing; expected a number in [0, 3] m/s, "
+                            "or null (no change, MAVLink's speed -1)")
     with pytest.raises(MF.ItemError, match=r"speed -2\.0 m/s: expected 0\.\.3, or -1 \(no change\)"):
         MF.from_item(MF.RawItem(178, 2, 1.0, -2.0))
 
@@ -152,8 +291,10 @@ def test_convert_command(tmp_path):
     assert convert(MISSIONS / "lawnmower.yaml", plan).returncode == 0
     assert convert(plan, wpl).returncode == 0
     assert convert(wpl, yml).returncode == 0
+    assert_same_after_conversion(MF.read_mission(yml)[0], MF.read_mission(MISSIONS / "lawnmower.yaml")[0])
+    assert wpl.read_text().startswith("QGC WPL 110\n0\t1\t3\t16\t")  # latitude/longitude, not frame 1
+    assert convert(MISSIONS / "lawnmower.yaml", yml).returncode == 0  # YAML to YAML: north/east as they were
     assert MF.read_mission(yml)[0].items == MF.read_mission(MISSIONS / "lawnmower.yaml")[0].items
-    assert wpl.read_text().startswith("QGC WPL 110\n0\t1\t1\t16\t")
     r = convert(tmp_path / "missing.yaml", plan)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cannot read" in r.stderr
     assert "mission convert: expected IN and OUT" in convert(plan).stderr

@@ -238,20 +238,26 @@ def test_mission_current_goes_out_when_its_state_changes(vehicle):
 
 
 def test_a_speed_change_item_with_no_change_is_accepted(vehicle):
-    """MAV_CMD_DO_CHANGE_SPEED param2 -1 means "no change" (common.xml): accepted, and run as such."""
+    """MAV_CMD_DO_CHANGE_SPEED param2 -1 means "no change" (common.xml): accepted, and run as such:
+    the speed set by the item before it stays, and nothing is refused (a -1 that reached the
+    firmware's set_speed would be refused there, with a warning, and leave the speed as it was too)."""
     emu, c = vehicle
-    keep = dict(seq=1, frame=M.MAV_FRAME_MISSION, command=M.MAV_CMD_DO_CHANGE_SPEED, current=0, autocontinue=1,
-                param1=1, param2=-1, param3=-1, param4=0, x=0, y=0, z=0.0)
-    assert upload(c, [yaw(0, 10, 2), keep, yaw(2, 20, 2)]).type == M.MAV_MISSION_ACCEPTED
-    back = download(c)[1]
+    speed = dict(seq=1, frame=M.MAV_FRAME_MISSION, command=M.MAV_CMD_DO_CHANGE_SPEED, current=0, autocontinue=1,
+                 param1=1, param2=1.25, param3=-1, param4=0, x=0, y=0, z=0.0)
+    keep = {**speed, "seq": 2, "param2": -1}
+    assert upload(c, [yaw(0, 10, 2), speed, keep, yaw(3, 20, 2)]).type == M.MAV_MISSION_ACCEPTED
+    back = download(c)[2]
     assert (back.command, back.param1, back.param2, back.param3) == (M.MAV_CMD_DO_CHANGE_SPEED, 1, -1, -1)
-    speed = emu.firmware.speed_mps
+    assert emu.firmware.speed_mps != 1.25
     c.command(M.MAV_CMD_DO_SET_MODE, 1, int(ModeId.AUTO))
     c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     c.mark()
     c.step(6.0)
-    assert [m.seq for m in c.messages("MISSION_ITEM_REACHED")] == [0, 1, 2]
-    assert emu.firmware.speed_mps == speed
+    assert [m.seq for m in c.messages("MISSION_ITEM_REACHED")] == [0, 1, 2, 3]
+    assert emu.firmware.speed_mps == 1.25  # item 1's, kept by item 2
+    texts = [(m.severity, m.text) for m in c.messages("STATUSTEXT")]
+    assert [t for t in texts if t[0] <= M.MAV_SEVERITY_WARNING] == [], texts  # nothing refused
+    assert [t for _, t in texts if t.startswith("Speed ")] == ["Speed 1.25 m/s"], texts  # item 1's only
 
 
 def test_mission_start_command(vehicle):

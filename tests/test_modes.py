@@ -81,3 +81,18 @@ def test_a_mode_takes_effect_when_accepted(emu):
     assert fw.set_heading(math.radians(25.0)) is None
     assert fw.set_mode(ModeId.AUTO, emu.now_s) == "no mission loaded"
     assert fw.mode == ModeId.GUIDED
+
+
+def test_the_intended_mode_during_a_ground_station_failsafe_is_the_one_it_returns_to(emu):
+    """HEADING_HOLD is 0: it must count as a mode, not as none."""
+    fw = emu.firmware
+    assert fw.set_mode(ModeId.GUIDED, emu.now_s) is None and fw.arm(emu.now_s) is None
+    assert fw.intended_mode == ModeId.GUIDED
+    fw.gcs_heartbeat(emu.now_s)
+    emu.step(fw.params["FS_GCS_TIMEOUT"] + 0.5)
+    assert fw.mode == ModeId.FAILSAFE and fw.intended_mode == ModeId.GUIDED
+    assert fw.set_mode(ModeId.HEADING_HOLD, emu.now_s) is None
+    assert fw.mode == ModeId.FAILSAFE and fw.intended_mode == ModeId.HEADING_HOLD
+    fw.gcs_heartbeat(emu.now_s)
+    emu.step(0.1)
+    assert fw.mode == fw.intended_mode == ModeId.HEADING_HOLD

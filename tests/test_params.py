@@ -222,11 +222,12 @@ def test_a_trial_copy_keeps_the_values_in_effect():
 
 
 def test_preflight_reset_that_does_not_fit_the_full_scale_in_effect_fails_and_changes_nothing(tmp_path):
-    """The servo started with a 15° full scale: the default 20° travel does not fit it until a
-    reboot, so PREFLIGHT_STORAGE reset (param1 2) answers FAILED and changes nothing, instead of
-    the handler failing with no COMMAND_ACK."""
+    """The servo started with the stored 15° full scale: the configuration's 25° travel does not
+    fit it until a reboot, so PREFLIGHT_STORAGE reset (param1 2) answers FAILED and changes
+    nothing, instead of the handler failing with no COMMAND_ACK."""
     store = tmp_path / "p.parm"
-    ov = {"autopilot.rudder_scale_deg": 15.0, "autopilot.rudder_limit_deg": 10.0, "autopilot.hosmc.beta": 1.5}
+    store.write_text("RUD_SCALE_DEG 15\nRUD_LIMIT_DEG 10\nHSM_BETA 1.5\n")
+    ov = {"autopilot.rudder_scale_deg": 30.0, "autopilot.rudder_limit_deg": 25.0}
     with Emulator(None, None, ov, mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
         emu.step(0.1)
         c = MavClient(emu)
@@ -238,6 +239,34 @@ def test_preflight_reset_that_does_not_fit_the_full_scale_in_effect_fails_and_ch
         assert any(t.startswith("PREFLIGHT_STORAGE: reset refused") and "RUD_LIMIT_DEG" in t for t in c.texts())
         assert emu.vehicle.counters.handler_errors == 0
         c.close()
+    assert paramfile.read(store) == {"RUD_SCALE_DEG": 15.0, "RUD_LIMIT_DEG": 10.0, "HSM_BETA": 1.5}
+
+
+@pytest.mark.parametrize("ov", [
+    {"plant.rudder.limit_deg": 15},  # travel and full scale 15°: the table's 20° travel never fits
+    {"plant.rudder.limit_deg": 30, "autopilot.rate_hz": 100},  # full scale 30°, not the table's 20°
+])
+def test_preflight_reset_returns_to_the_configurations_values_not_the_tables(tmp_path, ov):
+    """Regression: reset went to the table's defaults, which a vehicle configured with a 15° rudder
+    could never take, and with a 30° one left RUD_SCALE_DEG 20 and LOOP_RATE_HZ 50 stored "for
+    after a restart", which then started with the configuration's 30° and 100 Hz anyway."""
+    store = tmp_path / "p.parm"
+    with Emulator(None, None, ov, mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        start = emu.params.as_dict()
+        c = MavClient(emu)
+        c.mav.param_set_send(1, 1, b"HSM_BETA", 1.5, M.MAV_PARAM_TYPE_REAL32)
+        c.mav.param_set_send(1, 1, b"RUD_LIMIT_DEG", 10.0, M.MAV_PARAM_TYPE_REAL32)
+        c.step(0.1)
+        assert paramfile.read(store) == {"HSM_BETA": 1.5, "RUD_LIMIT_DEG": 10.0}
+        c.mark()
+        assert c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 2).result == M.MAV_RESULT_ACCEPTED
+        c.step(0.1)
+        assert emu.params.as_dict() == start
+        assert not any("takes effect after a restart" in t for t in c.texts())
+        assert "Parameters reset to the configuration's values" in c.texts()
+        c.close()
+    assert paramfile.read(store) == {}
 
 
 def test_a_repeated_refused_command_gets_every_ack_but_one_statustext_a_second(mav_client):
@@ -251,3 +280,97 @@ def test_a_repeated_refused_command_gets_every_ack_but_one_statustext_a_second(m
     assert c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 7).result == M.MAV_RESULT_DENIED
     (again,) = [t for t in c.texts() if t.startswith("PREFLIGHT_STORAGE: param1 7.0")]
     assert "(and 19 more like it)" in again
+
+
+# ---- 7. node IDs stay unique across imports -----------------------------------------------------
+
+def params_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "bridge.cli", "params", *args], capture_output=True, text=True,
+                          cwd=ROOT)
+
+
+def test_params_import_of_a_node_id_that_clashes_with_a_stored_one_is_refused_and_stores_nothing(tmp_path):
+    """Regression: each file was checked on its own, so importing CAN_ESC_ID 50 and then
+    CAN_SERVO_ID 50 stored both, and every later import, export and start refused the file."""
+    store = tmp_path / "vehicle.parm"
+    esc, servo = tmp_path / "esc.parm", tmp_path / "servo.parm"
+    esc.write_text("CAN_ESC_ID 50\n")
+    servo.write_text("HSM_BETA 2\nCAN_SERVO_ID 50\n")
+    assert params_cli("import", str(esc), "--params", str(store)).returncode == 0
+    before = store.read_bytes()
+    r = params_cli("import", str(servo), "--params", str(store))
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "CAN_SERVO_ID 50" in r.stderr and "CAN_ESC_ID 50" in r.stderr and str(store) in r.stderr
+    assert store.read_bytes() == before  # nothing stored
+    assert params_cli("export", str(tmp_path / "out.parm"), "--params", str(store)).returncode == 0
+    servo.write_text("CAN_SERVO_ID 30\nCAN_ESC_ID 20\n")  # a swap in one file: fine
+    assert params_cli("import", str(servo), "--params", str(store)).returncode == 0
+    assert paramfile.read(store) == {"CAN_ESC_ID": 20, "CAN_SERVO_ID": 30}
+
+
+def test_param_store_refuses_values_clashing_with_the_stored_ones_and_keeps_them(tmp_path):
+    store = paramfile.ParamStore(tmp_path / "p.parm")
+    store.remember([("CAN_ESC_ID", 50)])
+    with pytest.raises(paramfile.ParamFileError) as e:
+        store.remember([("HSM_BETA", 2.0), ("CAN_NAV_ID", 50)])
+    assert str(e.value) == (f"{tmp_path / 'p.parm'}: CAN_NAV_ID 50 clashes with CAN_ESC_ID 50, already stored "
+                            "there; every node on the bus needs its own node ID; nothing stored")
+    assert store.values == {"CAN_ESC_ID": 50}
+
+
+# ---- 8. SET_MESSAGE_INTERVAL and the parameter file -----------------------------------------------
+
+def test_set_message_interval_saves_only_a_change_and_says_a_failed_save_at_most_once_a_second(tmp_path):
+    """Regression: every SET_MESSAGE_INTERVAL saved (fsync) the file, changed or not, and with a
+    file that cannot be written each one sent a "Parameter file not saved" STATUSTEXT."""
+    store = tmp_path / "no_such_dir" / "p.parm"  # cannot be written
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.mark()
+        for us in (500_000, 250_000, 200_000, 125_000, 100_000):
+            ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, us)
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert emu.params["SR_VFR_HUD"] == 10.0
+        failed = [t for t in c.texts() if t.startswith("Parameter file not saved")]
+        assert len(failed) == 1 and "No such file or directory" in failed[0]
+        c.step(1.5)
+        c.mark()
+        for _ in range(3):  # the same rate again: nothing to save, nothing to say
+            c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
+        c.step(0.1)
+        assert [t for t in c.texts() if "not saved" in t] == []
+        c.close()
+
+
+def test_set_message_interval_at_the_rate_it_has_leaves_the_file_alone(tmp_path):
+    store = tmp_path / "p.parm"
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
+        saved = store.stat()
+        c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
+        c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 0)  # its default: stored nowhere
+        c.step(0.1)
+        after = store.stat()
+        assert (after.st_ino, after.st_mtime_ns) == (saved.st_ino, saved.st_mtime_ns)  # not rewritten
+        assert paramfile.read(store) == {"SR_VFR_HUD": 10.0}
+        c.close()
+
+
+# ---- 9. trial sets and documentation ---------------------------------------------------------------
+
+def test_params_built_with_other_values_in_effect():
+    p = Params(values={"RUD_SCALE_DEG": 40.0, "RUD_LIMIT_DEG": 30.0}, boot={"RUD_SCALE_DEG": 20.0})
+    assert p["RUD_SCALE_DEG"] == 40.0 and p.active("RUD_SCALE_DEG") == 20.0
+    assert p.active("LOOP_RATE_HZ") == 50  # not given: the value it has
+    assert "RUD_SCALE_DEG 20 deg" in design_check(50)(p)
+    trial = p.with_values({"HSM_BETA": 2.0})
+    assert trial.active("RUD_SCALE_DEG") == 20.0 and trial["HSM_BETA"] == 2.0 and p["HSM_BETA"] == 1.0
+
+
+def test_hsm_pole_is_documented_as_the_double_pole_the_surface_gives():
+    doc = Params().definition("HSM_POLE").doc
+    assert "double pole" in doc and "triple" not in doc

@@ -28,6 +28,8 @@ import json
 import math
 import re
 import socket
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -35,8 +37,10 @@ from pathlib import Path
 import pytest
 
 from autopilot.geo import LocalFrame
+from autopilot.mission import Waypoint
 from bridge.mavlink.dialect import mavlink as M
 from bridge.missionfile import read_mission
+from conftest import MISSIONS, ROOT
 from realclients import Console, Inbox, Vehicle, free_port
 
 pytestmark = pytest.mark.timeout(120)
@@ -222,6 +226,39 @@ def test_mavproxy_loads_lists_saves_and_runs_a_mission(tmp_path, processes):
     check_run(tlog)
     stored, _ = read_mission(v.store)  # the upload was kept, item for item
     assert stored.items == read_mission(src)[0].items and len(stored.items) == len(ITEMS)
+
+
+def test_mavproxy_loads_a_converted_north_east_mission_where_the_yaml_puts_it(tmp_path, processes):
+    """Regression: `auvemu mission convert lawnmower.yaml lawn.waypoints` wrote the north/east
+    waypoints in MAV_FRAME_LOCAL_NED; MAVProxy's wp load scales x/y by 1e7 whatever the frame,
+    the vehicle reads frame 1 as metres × 1e4, so the 250 m waypoint overflowed int32 and the
+    upload stalled (a smaller mission was ACCEPTED 1000× off). The file now holds latitude and
+    longitude about home, and the vehicle keeps each waypoint at the YAML's north/east (to 5 cm:
+    MISSION_ITEM_INT carries 1e-7°, about 1 cm)."""
+    src = tmp_path / "lawn.waypoints"
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "convert", str(MISSIONS / "lawnmower.yaml"),
+                        str(src)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0, r.stderr
+    planned = read_mission(MISSIONS / "lawnmower.yaml")[0].items
+    assert all(isinstance(w, Waypoint) and w.local for w in planned)
+    port = free_port()
+    v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", speedup=SPEEDUP, duration=600, config_text=CONFIG)
+    processes.append(v)
+    mp = Console(f"tcp:127.0.0.1:{port}", cwd=tmp_path)
+    processes.append(mp)
+    mp.expect("Detected vehicle 1:1")
+    mp.send(f"wp load {src}")
+    mp.expect(f"Loaded {len(planned)} waypoints from ")
+    mp.expect(f"Sent all {len(planned)} waypoints")
+    mp.expect("MISSION_ACK: TYPE_MISSION: ACCEPTED")
+    mp.close()
+    v.stop()
+    stored, _ = read_mission(v.store)
+    assert len(stored.items) == len(planned)
+    for n, (got, want) in enumerate(zip(stored.items, planned)):
+        north, east = got.position(FRAME)
+        miss = math.hypot(north - want.north_m, east - want.east_m)
+        assert miss <= 0.05, f"item {n}: stored at {north:.3f} N {east:.3f} E, {miss:.3f} m from {want}"
 
 
 # ---- MAVSDK --------------------------------------------------------------------------------------

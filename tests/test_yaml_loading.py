@@ -1,6 +1,7 @@
 """How YAML text becomes values, before the schema sees it: a key given twice is an error (PyYAML
 alone lets the last one win silently), and exponent numbers without a dot (`1e3`) are numbers, as
-in YAML 1.2 (PyYAML's YAML 1.1 resolver reads them as strings)."""
+in YAML 1.2 (PyYAML's YAML 1.1 resolver reads them as strings); StrictDumper writes YAML that
+StrictLoader reads back the same (such strings quoted)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 import yaml
 
 from bridge import config
-from bridge.config import ConfigError, StrictLoader
+from bridge.config import ConfigError, StrictDumper, StrictLoader
 
 
 def load_error(path) -> str:
@@ -59,3 +60,29 @@ def test_plain_safe_loader_is_not_changed():
     config.read_yaml  # the module is imported: its resolver must not leak into yaml.SafeLoader
     assert yaml.safe_load("a: 1e3\n") == {"a": "1e3"}
     assert yaml.safe_load("a: 1\na: 2\n") == {"a": 2}
+
+
+@pytest.mark.parametrize("name", ["2e3", "1e5", ".5e3", "-2E-4", "1_0e1"])
+def test_strings_that_look_like_exponents_are_written_quoted(tmp_path, name):
+    """Regression: to_yaml used yaml.safe_dump (YAML 1.1), which writes the string 2e3 bare, and
+    StrictLoader (YAML 1.2 exponents) read it back as 2000.0: a mission named 2e3 converted from
+    .plan to YAML no longer loaded ("name: 2000.0 is not allowed; expected a string")."""
+    from autopilot.mission import Mission, SpeedChange
+    from bridge import missionfile as MF
+
+    assert yaml.load(yaml.dump({"a": name}, Dumper=StrictDumper), Loader=StrictLoader) == {"a": name}
+    plan, yml = tmp_path / "m.plan", tmp_path / "m.yaml"
+    plan.write_text(MF.to_plan(Mission((SpeedChange(1.5),), name), (36.8, -121.9)))
+    mission, home = MF.read_mission(plan)
+    assert mission.name == name
+    yml.write_text(MF.render(mission, "yaml", home))
+    back, _ = MF.read_mission(yml)
+    assert back == Mission((SpeedChange(1.5),), name)
+
+
+def test_the_dumper_writes_what_it_did_otherwise():
+    """StrictDumper only adds quotes where StrictLoader would read a number; numbers stay numbers."""
+    doc = {"name": "lawnmower", "n": 3, "x": 1e20, "y": 0.5, "s": "1e", "t": "1e3x", "u": None, "v": [True, "no"]}
+    assert yaml.dump(doc, Dumper=StrictDumper) == yaml.safe_dump(doc)
+    assert yaml.load(yaml.dump(doc, Dumper=StrictDumper), Loader=StrictLoader) == doc
+    assert yaml.safe_dump({"a": "2e3"}) == "a: 2e3\n"  # plain SafeDumper is not changed

@@ -1,12 +1,13 @@
 """The MAVLink command protocol: COMMAND_LONG and COMMAND_INT, each answered with one COMMAND_ACK.
 
 The ACK goes back on the channel the command came from, addressed to the sender's system and
-component, from this vehicle's component. A retransmission — the same command and parameters as
-the sender's (system, component) latest one, with a higher `confirmation`, within
+component, from this vehicle's component. A retransmission — the same parameters as the sender's
+(system, component) latest command with that command ID, with a higher `confirmation`, within
 RETRANSMIT_WINDOW_S of simulated time of it — is answered again with the first result and not
-acted on twice. Anything else is a new command and is acted on: arm, disarm, arm (confirmation 1)
-arms again. Unknown commands get UNSUPPORTED; a bad parameter gets DENIED with a STATUSTEXT that
-says which and why.
+acted on twice, whatever other commands came in between (QGC has several in flight at once).
+Anything else is a new command and is acted on: arm, disarm, arm (confirmation 1) arms again.
+Unknown commands get UNSUPPORTED; a bad parameter gets DENIED with a STATUSTEXT that says which
+and why.
 
 MAVSDK resends with `confirmation` 0 (it does not count), so commands here are written to be
 idempotent where that matters: arming an armed vehicle, or an absolute heading, changes nothing.
@@ -62,22 +63,23 @@ class Outcome(NamedTuple):
 
 
 class Latest(NamedTuple):
-    """A sender's latest command: what it was, and how it was answered."""
+    """A sender's latest command with one command ID: what it was, and how it was answered."""
 
-    key: tuple  # (command, the parameters' bits)
+    key: tuple  # the parameters' bits
     confirmation: int
     t: float  # when it (or its latest retransmission) came [simulated s]
     result: int
 
 
 class CommandService:
-    HISTORY = 64  # senders remembered
+    HISTORY = 256  # (sender, command ID) pairs remembered; the least recently used is forgotten first
     RETRANSMIT_WINDOW_S = 3.0  # QGC resends after about 1 s, up to 3 times; MAVProxy/pymavlink sooner
 
     def __init__(self, vehicle) -> None:
         self.v = vehicle
         self.fw = vehicle.fw
-        self._latest: dict[tuple[int, int], Latest] = {}  # (src sys, src comp) -> its latest command
+        # (src sys, src comp, command ID) -> that sender's latest command with that ID
+        self._latest: dict[tuple[int, int, int], Latest] = {}
         self.refused = 0  # COMMAND_ACKs sent with any result but ACCEPTED (retransmissions too)
         self.table: dict[int, Callable[[Channel, Params7, object], Outcome]] = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
@@ -109,13 +111,14 @@ class CommandService:
         self._run(ch, msg, msg.command, p, 0, now_s)
 
     def _run(self, ch: Channel, msg, command: int, p: Params7, confirmation: int, now_s: float) -> None:
-        sender = (msg.get_srcSystem(), msg.get_srcComponent())
-        key = (command, tuple(_bits(x) for x in p))
-        last = self._latest.get(sender)
+        slot = (msg.get_srcSystem(), msg.get_srcComponent(), command)
+        key = tuple(_bits(x) for x in p)
+        last = self._latest.get(slot)
         if (last is not None and last.key == key and confirmation > last.confirmation
                 and now_s - last.t <= self.RETRANSMIT_WINDOW_S + 1e-9):
             # a retransmission: answer as before, do not act again
-            self._latest[sender] = last._replace(confirmation=confirmation, t=now_s)
+            del self._latest[slot]  # re-inserted last: the least recently used is forgotten first
+            self._latest[slot] = last._replace(confirmation=confirmation, t=now_s)
             self._ack(ch, msg, command, last.result)
             return
         handler = self.table.get(command)
@@ -125,9 +128,9 @@ class CommandService:
             outcome = handler(ch, p, msg)
         if outcome.why:  # the same refusal repeated: at most one STATUSTEXT a second (every one is ACKed)
             self.v.refusal_text(("command", command, outcome.why), f"{_command_name(command)}: {outcome.why}")
-        self._latest.pop(sender, None)  # re-inserted last: the oldest sender is forgotten first
-        self._latest[sender] = Latest(key, confirmation, now_s, outcome.result)
-        if len(self._latest) > self.HISTORY:
+        self._latest.pop(slot, None)  # re-inserted last: the least recently used is forgotten first
+        self._latest[slot] = Latest(key, confirmation, now_s, outcome.result)
+        while len(self._latest) > self.HISTORY:
             self._latest.pop(next(iter(self._latest)))
         self._ack(ch, msg, command, outcome.result)
         for reply in outcome.replies:
@@ -255,7 +258,8 @@ class CommandService:
         return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
 
     def _preflight_storage(self, ch, p: Params7, msg) -> Outcome:
-        """param1: 0 read parameters from storage, 1 write them, 2 reset to defaults."""
+        """param1: 0 read parameters from storage, 1 write them, 2 reset them to the values the
+        vehicle starts with when none are stored (the configuration's) and empty the file."""
         store = self.v.params.store
         params = self.fw.params
         action = p.p1
@@ -278,13 +282,20 @@ class CommandService:
                 return Outcome(FAILED, f"{store.path.name}: {e}")
             self.v.statustext("info", f"Loaded {len(values)} parameters from {store.path.name}")
             return Outcome(ACCEPTED)
-        try:  # the defaults always design, but must fit the rudder full scale in effect until a reboot
-            params.update({d.name: d.default for d in params.table}, allow_readonly=True)
+        # reset: to what the vehicle starts with when no file is stored, the configuration's values
+        # (they design, but must fit the rudder full scale in effect until a reboot)
+        start = {**{d.name: d.default for d in params.table}, **self.v.start_values}
+        try:
+            params.update(start, allow_readonly=True)
         except ParamError as e:
             return Outcome(FAILED, f"reset refused: {e}")
         store.forget()
         ok = store.save()
-        self.v.statustext("notice", "Parameters reset to defaults")
+        pending = [d.name for d in params.table if d.reboot_required and params[d.name] != params.active(d.name)]
+        later = ""
+        if pending:  # a stored file had changed them at this start
+            later = f"; {', '.join(pending)} take{'s' if len(pending) == 1 else ''} effect after a restart"
+        self.v.statustext("notice", f"Parameters reset to the configuration's values{later}")
         return Outcome(ACCEPTED) if ok else Outcome(FAILED, f"save failed: {store.error}")
 
 

@@ -202,7 +202,7 @@ class MissionService:
                 self._request(up)
             return
         try:
-            item = from_item(raw_from_message(msg))
+            item = from_item(raw_from_message(msg), float32=True)  # params were float32 on the wire
         except ItemError as e:
             self._abort(up, e.result, f"item {msg.seq}: {e}")
             return

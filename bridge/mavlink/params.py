@@ -12,7 +12,9 @@
   per reason and parameter (`MavlinkVehicle.refusal_text`); every refusal is still counted.
 * Accepted writes reach the firmware at its next tick (it re-reads on a change of `version`)
   and are stored atomically in the parameter file, so they survive a restart. `write` is that
-  path for the vehicle's own writes too (SET_MESSAGE_INTERVAL's stream rates).
+  path for the vehicle's own writes too (SET_MESSAGE_INTERVAL's stream rates). A write that
+  changes nothing (the value it already has, and stores) does not touch the file; a file that
+  cannot be saved is said with a STATUSTEXT at most once a second (`refusal_text`).
 * Warnings from loading the parameter file (PREFLIGHT_STORAGE: a read-only parameter skipped)
   go out as STATUSTEXT.
 * PARAM_REQUEST_LIST answers are spread over ticks, a few per tick, to the asking channel.
@@ -26,7 +28,7 @@ import struct
 from autopilot.params import ParamError
 from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.links import Channel
-from bridge.paramfile import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
+from bridge.paramfile import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, ParamFileError
 
 PER_TICK = 10
 _INT_FORMATS = {
@@ -148,11 +150,18 @@ class ParamService:
         write raises ParamError (the old value stays); saying why is the caller's."""
         version = self.params.version
         self.params.set(name, value)
-        if self.store is not None:
-            self.store.remember([(name, self.params[name])])
-            if not self.store.save():
-                self.v.statustext("error", f"Parameter file not saved: {self.store.error}")
-        if self.params.definition(name).reboot_required:
+        x = self.params[name]
+        changed = self.params.version != version
+        if self.store is not None and (changed or self.store.values.get(name, x) != x):
+            try:
+                self.store.remember([(name, x)])
+                saved = self.store.save()
+                why = self.store.error
+            except ParamFileError as e:
+                saved, why = False, str(e)
+            if not saved:  # repeated: at most one STATUSTEXT a second, as every refusal
+                self.v.refusal_text(("parameter file", "save"), f"Parameter file not saved: {why}", "error")
+        if self.params.definition(name).reboot_required and x != self.params.active(name):
             self.v.statustext("notice", f"{name} takes effect after a restart")
         if announce and self.params.version != version:
             self.v.broadcast(self.value_message(self.params.index(name)))

@@ -255,7 +255,8 @@ class Telemetry:
 
     def servo_output_raw(self):
         st = self.fw.status
-        scale = math.radians(self.params["RUD_SCALE_DEG"])  # what the servo's ±1 (1000…2000 µs) means
+        # what the servo's ±1 (1000…2000 µs) means now: the full scale in effect, not a pending one
+        scale = math.radians(self.params.active("RUD_SCALE_DEG"))
         rudder = 1500 + sat(500 * st.rudder_cmd_rad / scale, -500, 500)
         esc = 1500 + int(round(500 * st.prop_cmd_radps / self.params["ESC_MAX_RADS"]))
         return M.MAVLink_servo_output_raw_message(int(round(self.v.now_s * 1e6)) & 0xFFFFFFFF, 0, rudder, 0, esc,

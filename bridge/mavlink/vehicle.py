@@ -20,7 +20,7 @@ import struct
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping
 
 from autopilot.firmware import Firmware
 from autopilot.geo import LocalFrame
@@ -116,6 +116,7 @@ class MavlinkVehicle:
         signing_passphrase: str | None = None,
         param_store=None,
         mission_store=None,
+        start_values: Mapping[str, float | int] | None = None,
     ) -> None:
         from bridge.mavlink.commands import CommandService
         from bridge.mavlink.missions import MissionService
@@ -125,6 +126,10 @@ class MavlinkVehicle:
 
         self.fw = firmware
         self.frame = frame
+        # what the vehicle starts with when no parameter file is stored (the configuration's
+        # values): what PREFLIGHT_STORAGE reset returns to. None: the values the firmware has now.
+        self.start_values: dict[str, float | int] = dict(firmware.params.items() if start_values is None
+                                                         else start_values)
         self.sysid = int(firmware.params["MAV_SYS_ID"])
         self.compid = int(firmware.params["MAV_COMP_ID"])
         self.boot_unix_s = boot_unix_s
@@ -148,7 +153,7 @@ class MavlinkVehicle:
         self._event_cursor = 0
         self._statustext_id = 0
         self._refusal_texts: dict[tuple, tuple[float, int]] = {}  # key -> (last sent, repeats held back)
-        self._last_mode: tuple[ModeId, bool] | None = None
+        self._last_mode: tuple[ModeId, bool, ModeId] | None = None
         self.now_s = 0.0
         self.load_source: Callable[[], float] | None = None  # the loop's busy fraction, from its owner
         self.logging_ok: Callable[[], bool] | None = None  # None: no logs; else whether they still write
@@ -359,9 +364,9 @@ class MavlinkVehicle:
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base, int(mode), state, 3)
 
     def current_mode_message(self):
-        mode = self.fw.mode
+        mode = self.fw.mode  # intended: the mode after a ground-station failsafe clears, or still to come
         return M.MAVLink_current_mode_message(STANDARD_MODE.get(mode, M.MAV_STANDARD_MODE_NON_STANDARD),
-                                              int(mode), int(self.fw._pending_mode or mode))
+                                              int(mode), int(self.fw.intended_mode))
 
     def available_modes_messages(self, index: int = 0) -> list:
         modes = sorted(MODES, key=int)
@@ -384,9 +389,9 @@ class MavlinkVehicle:
             for ev in events.since(self._event_cursor):
                 self.statustext(ev.severity, ev.text)
             self._event_cursor = events.total
-        state = (self.fw.mode, self.fw.armed)
-        if state != self._last_mode:
-            if self._last_mode is not None and state[0] != self._last_mode[0]:
+        state = (self.fw.mode, self.fw.armed, self.fw.intended_mode)
+        if state != self._last_mode:  # CURRENT_MODE when the mode or the intended one changes
+            if self._last_mode is not None and (state[0], state[2]) != (self._last_mode[0], self._last_mode[2]):
                 self.broadcast(self.current_mode_message())
             self._last_mode = state
         self.params.transmit(now_s)
