@@ -463,7 +463,7 @@ def geodetic(mission: Mission, home: tuple[float, float]) -> Mission:
     """The mission with its north/east waypoints as latitude/longitude about `home` (altitude
     relative to home, as MAV_FRAME_LOCAL_NED's z is).
 
-    Ground stations (MAVProxy's wp load, QGroundControl) put a file's x/y into MISSION_ITEM_INT
+    MAVProxy's wp load (1.8.75; other ground stations may do the same) puts a file's x/y into MISSION_ITEM_INT
     as degrees × 1e7 whatever the frame, while MAV_FRAME_LOCAL_NED carries metres × 1e4: a
     frame-1 waypoint of 250 m went out as 2.5e9 (beyond int32: the upload stalled) and 100 m
     arrived as 100 km. In latitude/longitude every ground station reads a waypoint right."""
