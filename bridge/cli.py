@@ -271,6 +271,22 @@ def _status_line(emu) -> str:
             f"sp {sp}  rudder {math.degrees(st.rudder_cmd_rad):+5.1f}°  {nodes}  loop {loop}  links {links}")
 
 
+class ConsoleFeed:
+    """What a ground station gets as STATUSTEXT, for the console of `auvemu run`: the firmware's
+    events and the vehicle's own texts (refusals, protocol notices), new ones in time order."""
+
+    def __init__(self, emu) -> None:
+        self.logs = (emu.firmware.events, emu.vehicle.texts)
+        self.seen = [0, 0]
+
+    def lines(self) -> list[str]:
+        new = []
+        for i, log in enumerate(self.logs):
+            new.extend(log.since(self.seen[i]))
+            self.seen[i] = log.total
+        return [f"{e.t:8.2f} s  {e.severity.upper():<9} {e.text}" for e in sorted(new, key=lambda e: e.t)]
+
+
 def cmd_run(args) -> int:
     import contextlib
 
@@ -321,14 +337,11 @@ def _run_vehicle(args, real_stdout) -> int:
     if not args.quiet:
         emu.add_task(Task("status_line", 1.0 / every_s if every_s > 1 else 1,
                           lambda t: print(_status_line(emu), flush=True)))
-        printed = [0]
+        feed = ConsoleFeed(emu)
 
         def console(now_s: float) -> None:
-            """The firmware's messages (what a ground station gets as STATUSTEXT), as they happen."""
-            events = emu.firmware.events
-            for e in events.since(printed[0]):
-                print(f"{e.t:8.2f} s  {e.severity.upper():<9} {e.text}", flush=True)
-            printed[0] = events.total
+            for line in feed.lines():
+                print(line, flush=True)
 
         emu.add_task(Task("console", rate_at_most(emu.sim.rate_hz, 10), console))
         print(f"auvemu: vehicle {emu.vehicle.sysid}/{emu.vehicle.compid} on {', '.join(emu.addresses())}; "

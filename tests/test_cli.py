@@ -271,3 +271,27 @@ def test_convert_of_a_waypoint_with_no_latitude_from_home_is_one_line(tmp_path):
     assert r.returncode == 2 and not dst.exists()
     assert r.stderr == (f"auvemu: error: {src}: items[0]: waypoint north 150000.0 m, east 0.0 m: beyond a pole "
                         f"from home 89, 0; expected a latitude in -90..90 (writing {dst})\n")
+
+
+def test_the_run_console_shows_the_vehicles_refusals_as_well_as_the_firmwares_events():
+    """A newcomer watching `auvemu run` saw "rudder node 20 OK" but not why a ground station's
+    PARAM_SET was refused; the console now prints every STATUSTEXT the vehicle sends, once."""
+    from bridge.api import Emulator
+    from bridge.cli import ConsoleFeed
+    from bridge.mavlink.dialect import mavlink as M
+    from bridge.testing import MavClient
+
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=None) as emu:
+        feed = ConsoleFeed(emu)
+        emu.step(0.1)
+        first = feed.lines()
+        assert any("rudder node 20 OK" in line for line in first)
+        c = MavClient(emu)
+        c.mav.param_set_send(1, 1, b"HSM_BETA", 500.0, M.MAV_PARAM_TYPE_REAL32)
+        c.step(0.1)
+        lines = feed.lines()
+        (refusal,) = [line for line in lines if "PARAM_SET HSM_BETA refused" in line]
+        assert "WARNING" in refusal and "out of range" in refusal
+        assert not any("rudder node 20 OK" in line for line in lines)  # each text once
+        assert feed.lines() == []
+        c.close()

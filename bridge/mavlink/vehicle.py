@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Mapping
 
-from autopilot.firmware import Firmware
+from autopilot.firmware import Event, EventLog, Firmware
 from autopilot.geo import LocalFrame
 from autopilot.modes import MODES, ModeId
 from autopilot.scheduler import Task
@@ -151,6 +151,9 @@ class MavlinkVehicle:
         self.setpoints = SetpointService(self)
         self.missions = MissionService(self, mission_store)
         self._event_cursor = 0
+        # the vehicle's own STATUSTEXTs (refusals, protocol notices), for the console of `auvemu run`;
+        # the firmware's events are in fw.events
+        self.texts = EventLog(keep=200)
         self._statustext_id = 0
         self._refusal_texts: dict[tuple, tuple[float, int]] = {}  # key -> (last sent, repeats held back)
         self._last_mode: tuple[ModeId, bool, ModeId] | None = None
@@ -314,7 +317,10 @@ class MavlinkVehicle:
             0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply.ljust(251, b"\0"))))
 
     # ---- output -----------------------------------------------------------------------------
-    def statustext(self, severity: str, text: str) -> None:
+    def statustext(self, severity: str, text: str, own: bool = True) -> None:
+        """Broadcast a STATUSTEXT (in chunks if long); `own`: the vehicle's, not a firmware event's."""
+        if own:
+            self.texts.append(Event(self.now_s, severity, text))
         data = ascii_text(text).encode("ascii")
         sev = SEVERITY.get(severity, 6)
         if len(data) <= STATUSTEXT_CHUNK:
@@ -387,7 +393,7 @@ class MavlinkVehicle:
         events = self.fw.events
         if self._event_cursor < events.total:
             for ev in events.since(self._event_cursor):
-                self.statustext(ev.severity, ev.text)
+                self.statustext(ev.severity, ev.text, own=False)
             self._event_cursor = events.total
         state = (self.fw.mode, self.fw.armed, self.fw.intended_mode)
         if state != self._last_mode:  # CURRENT_MODE when the mode or the intended one changes
