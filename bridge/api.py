@@ -56,7 +56,7 @@ class Emulator:
 
         self.cfg = config.load(config=config_file, mission=mission, overrides=overrides)
         self.mission_store = MissionStore(mission_file, (self.cfg.home_lat_deg, self.cfg.home_lon_deg))
-        if not self.cfg.mission.items:
+        if mission is None and not self.cfg.mission.items:  # the store loads when no mission is given
             stored_mission = self.mission_store.load()  # MissionFileError: one line naming the file
             if stored_mission is not None:
                 self.cfg = replace(self.cfg, mission=stored_mission)

@@ -43,9 +43,16 @@ def check_options(args) -> None:
             raise UsageError(f"{flag} {x:g}: expected a finite number {'≥' if zero_ok else '>'} 0 of {what}")
 
 
-def _writable_output(path: str, flag: str) -> None:
-    """Refuse an output whose directory does not exist or cannot be written, before a long run."""
-    parent = Path(path).resolve().parent
+def _writable_output(path: str, flag: str, in_place: bool = True) -> None:
+    """Refuse an output that cannot be written, before a long run: its directory missing, or not
+    writable. An output written in place (a plot, a frame log) may also be an existing writable
+    file in a read-only directory; one written atomically (a temporary file renamed) may not."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory; expected a file name")
+    if in_place and p.exists() and os.access(p, os.W_OK):
+        return
+    parent = p.resolve().parent
     if not parent.is_dir():
         raise UsageError(f"{flag} {path}: no such directory {parent}")
     if not os.access(parent, os.W_OK):
@@ -91,6 +98,9 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     from bridge.missionfile import MissionFileError, kind_of, read_mission, render
     from bridge.paramfile import atomic_write
 
+    if Path(dst).resolve() == Path(src).resolve():
+        raise UsageError(f"mission convert: {dst} is the input file; a conversion keeps only the mission's items "
+                         "and home, so write it to another file")
     try:
         kind_of(dst)
         mission, file_home = read_mission(src)
@@ -121,9 +131,10 @@ def cmd_mission(args) -> int:
         raise UsageError(f"mission: unexpected arguments {' '.join(args.extra)}")
 
     path = _mission_path(args.file)
-    for value, flag in ((args.plot, "--plot"), (args.log, "--log"), (args.can_log, "--can-log")):
+    for value, flag, in_place in ((args.plot, "--plot", True), (args.log, "--log", False),
+                                  (args.can_log, "--can-log", True)):
         if value:
-            _writable_output(value, flag)
+            _writable_output(value, flag, in_place)
     cfg = config.load(config=args.config, mission=path, overrides=_overrides(args))
     if not cfg.mission.items and cfg.duration_s is None:
         raise UsageError(f"{path}: items: the mission has no items and no duration_s, so there is nothing to run; "
@@ -310,13 +321,6 @@ def _run_vehicle(args, real_stdout) -> int:
     from bridge.missionfile import MissionFileError
     from bridge.paramfile import ParamFileError
 
-    if args.mission:  # the same refusal as `auvemu mission`: a mission file with nothing in it
-        from bridge import config
-
-        path = _mission_path(args.mission)
-        if not config.load(config=args.config, mission=path).mission.items:
-            raise UsageError(f"{path}: items: the mission has no items; expected at least one heading, waypoint, "
-                             "speed or hold item (without --mission the vehicle waits for one from a ground station)")
     endpoints = []
     for url in args.mavlink or ["default"]:
         endpoints.extend(DEFAULT_ENDPOINTS if url == "default" else [url])
@@ -330,6 +334,11 @@ def _run_vehicle(args, real_stdout) -> int:
                        mission_file=None if args.mission_store == "none" else args.mission_store)
     except (LinkError, ParamFileError, MissionFileError) as e:
         raise UsageError(str(e)) from None
+    if args.mission and not emu.cfg.mission.items:  # as `auvemu mission` refuses it: nothing in the file
+        emu.close()
+        raise UsageError(f"{args.mission}: items: the mission has no items; expected at least one heading, "
+                         "waypoint, speed or hold item (without --mission the vehicle waits for one from a "
+                         "ground station)")
     stop = lambda *_: emu.stop()  # noqa: E731
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
@@ -369,7 +378,7 @@ def _run_vehicle(args, real_stdout) -> int:
 
 
 def cmd_params(args) -> int:
-    from autopilot.params import PARAMS, Params
+    from autopilot.params import PARAMS, Params, node_id_problem
     from bridge import paramfile
 
     if args.action == "list":
@@ -393,6 +402,11 @@ def cmd_params(args) -> int:
             print(f"wrote {len(values)} parameters to {args.file} ({fmt} format)")
         else:
             values = paramfile.read(args.file)
+            merged = {**{p.name: p.default for p in PARAMS}, **stored, **values}  # what the vehicle would start with
+            problem = node_id_problem(merged)
+            if problem:
+                raise UsageError(f"{args.file}: {problem} (with the defaults and the values stored in {args.params}); "
+                                 "nothing imported")
             store.remember(values.items())
             if not store.save():
                 raise UsageError(f"cannot save: {store.error}")

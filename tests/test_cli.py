@@ -116,11 +116,16 @@ def test_unwritable_output_is_a_one_line_error(tmp_path):
     r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", missing, check=False)
     assert r.returncode == 2  # refused before the run
     assert r.stderr == f"auvemu: error: --log {missing}: no such directory {missing.parent}\n"
-    (tmp_path / "taken").mkdir()  # the directory is there, but the name is a directory: found at writing
-    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", tmp_path / "taken", check=False)
+    taken = tmp_path / "taken"
+    taken.mkdir()
+    r = auvemu("mission", MISSIONS / "paper_step.yaml", "--log", taken, check=False)
     assert r.returncode == 2
-    assert r.stderr.startswith("auvemu: error: ") and r.stderr.count("\n") == 1
-    assert "cannot write the log" in r.stderr
+    assert r.stderr == f"auvemu: error: --log {taken}: is a directory; expected a file name\n"
+    # what the pre-check cannot foresee fails at writing, as one line too
+    from bridge.report import OutputError, write_csv
+
+    with pytest.raises(OutputError, match=rf"^{taken}: cannot write the log: "):
+        write_csv(taken, [])
 
 
 def test_missing_mission_is_a_one_line_error():
@@ -256,9 +261,13 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_run(tmp_path, co
 
 
 def test_run_with_an_empty_mission_file_is_refused(tmp_path):
+    """Even when the mission store holds a mission: it loads only when no --mission is given."""
     f = tmp_path / "empty.yaml"
     f.write_text("name: empty\n")
-    r = auvemu("run", "--mission", f, "--lockstep", "--duration", "5", "--params", "none", check=False)
+    store = tmp_path / "store.plan"
+    auvemu("mission", "convert", MISSIONS / "lawnmower.yaml", store)
+    r = auvemu("run", "--mission", f, "--lockstep", "--duration", "5", "--params", "none", "--mission-store", store,
+               "--mavlink", "udpout:127.0.0.1:9", check=False)
     assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
     assert r.stderr.startswith(f"auvemu: error: {f}: items: the mission has no items")
 
@@ -295,3 +304,56 @@ def test_the_run_console_shows_the_vehicles_refusals_as_well_as_the_firmwares_ev
         assert not any("rudder node 20 OK" in line for line in lines)  # each text once
         assert feed.lines() == []
         c.close()
+
+
+def test_an_existing_writable_file_in_a_read_only_directory_is_a_valid_plot(tmp_path):
+    """The pre-check must not refuse what can be written: a plot is written in place."""
+    import os
+
+    from bridge.cli import UsageError, _writable_output
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    out = ro / "out.png"
+    out.write_bytes(b"")
+    ro.chmod(0o555)
+    try:
+        _writable_output(str(out), "--plot")  # in place: fine
+        if os.geteuid() != 0:  # root may write anywhere: only an ordinary user sees the refusal
+            with pytest.raises(UsageError, match="cannot write in"):
+                _writable_output(str(out), "--log", in_place=False)
+            with pytest.raises(UsageError, match="cannot write in"):
+                _writable_output(str(ro / "new.png"), "--plot")
+    finally:
+        ro.chmod(0o755)
+
+
+def paramfile_values(path) -> dict:
+    from bridge import paramfile
+
+    return paramfile.read(path)
+
+
+def test_params_import_refuses_a_node_id_that_clashes_with_a_default(tmp_path):
+    """CAN_SERVO_ID 30 is the ESC's default ID: stored, the vehicle would refuse to start."""
+    src, store = tmp_path / "s.parm", tmp_path / "v.parm"
+    src.write_text("CAN_SERVO_ID 30\n")
+    r = auvemu("params", "import", src, "--params", store, check=False)
+    assert r.returncode == 2 and not store.exists() and r.stderr.count("\n") == 1
+    assert "CAN_SERVO_ID (autopilot.can.servo_node_id) and CAN_ESC_ID" in r.stderr or \
+        "CAN_ESC_ID (autopilot.can.esc_node_id) and CAN_SERVO_ID" in r.stderr
+    assert r.stderr.rstrip().endswith("nothing imported")
+    src.write_text("CAN_SERVO_ID 30\nCAN_ESC_ID 31\n")  # moving both is fine
+    auvemu("params", "import", src, "--params", store)
+    assert paramfile_values(store) == {"CAN_SERVO_ID": 30, "CAN_ESC_ID": 31}
+
+
+def test_convert_onto_its_own_input_is_refused_and_the_file_kept(tmp_path):
+    """A conversion keeps the items and home only: written over its input, a YAML mission would
+    lose its vehicle, environment, events, autopilot settings and comments."""
+    f = tmp_path / "m.yaml"
+    text = (MISSIONS / "transit_current.yaml").read_text()
+    f.write_text(text)
+    r = auvemu("mission", "convert", f, tmp_path / "." / "m.yaml", check=False)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "is the input file" in r.stderr
+    assert f.read_text() == text
