@@ -301,7 +301,8 @@ def test_params_import_of_a_node_id_that_clashes_with_a_stored_one_is_refused_an
     r = params_cli("import", str(servo), "--params", str(store))
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
-    assert "CAN_SERVO_ID 50" in r.stderr and "CAN_ESC_ID 50" in r.stderr and str(store) in r.stderr
+    assert "CAN_SERVO_ID (autopilot.can.servo_node_id) and CAN_ESC_ID (autopilot.can.esc_node_id) are both 50" \
+        in r.stderr and str(store) in r.stderr and r.stderr.rstrip().endswith("nothing imported")
     assert store.read_bytes() == before  # nothing stored
     assert params_cli("export", str(tmp_path / "out.parm"), "--params", str(store)).returncode == 0
     servo.write_text("CAN_SERVO_ID 30\nCAN_ESC_ID 20\n")  # a swap in one file: fine
@@ -357,6 +358,20 @@ def test_set_message_interval_at_the_rate_it_has_leaves_the_file_alone(tmp_path)
         after = store.stat()
         assert (after.st_ino, after.st_mtime_ns) == (saved.st_ino, saved.st_mtime_ns)  # not rewritten
         assert paramfile.read(store) == {"SR_VFR_HUD": 10.0}
+        c.close()
+
+
+def test_param_set_of_the_value_in_effect_pins_it_in_the_file(tmp_path):
+    """A value a ground station sets explicitly is stored even if unchanged, so that a later
+    change of the configuration does not move it (SET_MESSAGE_INTERVAL, repeated at every connect,
+    stores only changes: the test above)."""
+    store = tmp_path / "p.parm"
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        c.mav.param_set_send(1, 1, b"HSM_BETA", float(emu.params["HSM_BETA"]), M.MAV_PARAM_TYPE_REAL32)
+        c.step(0.1)
+        assert paramfile.read(store) == {"HSM_BETA": emu.params["HSM_BETA"]}
         c.close()
 
 

@@ -144,15 +144,21 @@ class ParamService:
                 self._refuse(name, e.reason, str(e))
         self.v.broadcast(self.value_message(self.params.index(name)))
 
-    def write(self, name: str, value, *, announce: bool = True) -> None:
+    def write(self, name: str, value, *, announce: bool = True, pin: bool = True) -> None:
         """Set `name` as an accepted PARAM_SET does: stored for the next start, said so if it takes
         effect only then, and (`announce`) its PARAM_VALUE broadcast if it changed. A refused
-        write raises ParamError (the old value stays); saying why is the caller's."""
+        write raises ParamError (the old value stays); saying why is the caller's.
+
+        `pin`: a value set explicitly is stored even if it is already the one in effect, so a
+        later change of the configuration does not move it (a PARAM_SET); without `pin` only a
+        change is stored (SET_MESSAGE_INTERVAL, which ground stations repeat at every connect)."""
         version = self.params.version
         self.params.set(name, value)
         x = self.params[name]
         changed = self.params.version != version
-        if self.store is not None and (changed or self.store.values.get(name, x) != x):
+        stored = self.store.values.get(name) if self.store is not None else None
+        differs = stored != x if pin else (stored is not None and stored != x)
+        if self.store is not None and (changed or differs):
             try:
                 self.store.remember([(name, x)])
                 saved = self.store.save()

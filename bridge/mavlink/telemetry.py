@@ -120,7 +120,7 @@ class Telemetry:
         else:
             hz = min(p.max, 1e6 / interval_us)
         try:
-            self.v.params.write(name, hz)
+            self.v.params.write(name, hz, pin=False)
         except ParamError as e:
             return str(e)
         self._next.pop(mid, None)
