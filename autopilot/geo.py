@@ -17,6 +17,12 @@ def wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def wrap_180(angle_deg: float) -> float:
+    """The angle in −180..180 degrees; one already in that range is returned as it is, bit for
+    bit (math.remainder is exact)."""
+    return angle_deg if -180.0 <= angle_deg <= 180.0 else math.remainder(angle_deg, 360.0)
+
+
 def wrap_2pi(angle_rad: float) -> float:
     """The angle in [0, 2π)."""
     return angle_rad % (2.0 * math.pi)
@@ -53,13 +59,18 @@ class LocalFrame:
         self._m_per_deg_lon = math.radians(1.0) * re * math.cos(math.radians(home_lat_deg))
 
     def to_geodetic(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """Latitude and longitude of a point about home; the longitude in −180..180 (a point east
+        of a home near 180° is at −179.99…, not 180.00…)."""
         return (
             self.home_lat_deg + north_m / self._m_per_deg_lat,
-            self.home_lon_deg + east_m / self._m_per_deg_lon,
+            wrap_180(self.home_lon_deg + east_m / self._m_per_deg_lon),
         )
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """North and east of a point about home; the longitude difference is taken the short way
+        round (−180..180°), so a point across the antimeridian from home is metres away, not the
+        width of the Earth."""
         return (
             (lat_deg - self.home_lat_deg) * self._m_per_deg_lat,
-            (lon_deg - self.home_lon_deg) * self._m_per_deg_lon,
+            wrap_180(lon_deg - self.home_lon_deg) * self._m_per_deg_lon,
         )

@@ -9,11 +9,20 @@ mission item:
                  "until settled"
     waypoint  ⇄  MAV_CMD_NAV_WAYPOINT (16): p2 acceptance radius [m] (0 = GUID_WP_RADIUS), in a
                  global frame (latitude/longitude, z = −depth) or MAV_FRAME_LOCAL_NED (north/east
-                 metres about home; read from any file, but written to .plan and WPL files as
-                 latitude/longitude, which every ground station reads right: see `geodetic`)
+                 metres about home, and z = −depth as well: see "Depth" below; read from any file,
+                 but written to .plan and WPL files as latitude/longitude, which every ground
+                 station reads right: see `geodetic`)
     speed     ⇄  MAV_CMD_DO_CHANGE_SPEED (178): p2 speed [m/s], or −1 for no change (common.xml;
                  the model's speed None)
     hold      ⇄  MAV_CMD_NAV_LOITER_TIME (19) or MAV_CMD_NAV_DELAY (93): p1 time [s]
+
+Depth: z is −depth (metres, up positive) in every frame, MAV_FRAME_LOCAL_NED included, although
+that frame's own z axis points down (common.xml: z down would make depth = +z). auvemu has always
+read and written frame-1 z that way — the vehicle's mission store (MissionStore), missions it sent
+in downloads and files converted before north/east waypoints were written as latitude/longitude all
+hold it — so reading +z as depth now would put every stored frame-1 waypoint above the surface
+instead of below it, with nothing in the file to tell which it meant. A client that uploads or
+writes frame-1 waypoints must give z = −depth (a waypoint 3 m down: z = −3).
 
 `from_item` validates an item as the mission protocol must: an unknown command is
 MAV_MISSION_UNSUPPORTED, a frame it cannot use MAV_MISSION_UNSUPPORTED_FRAME, a bad value the
@@ -26,7 +35,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +81,8 @@ class RawItem:
     y: float = 0.0
     z: float = 0.0
     autocontinue: int = 1
+    # x, y came as float32 (legacy MISSION_ITEM), not as MISSION_ITEM_INT's exact integers
+    xy_float32: bool = field(default=False, compare=False)
 
 
 class ItemError(ValueError):
@@ -126,10 +137,14 @@ def from_item(raw: RawItem, *, float32: bool = False) -> MissionItem:
 
     float32: the item came over MAVLink, whose param1..4 and z are float32 — each is read as the
     shortest decimal that is the same float32 (DO_CHANGE_SPEED 1.8, not 1.7999999523162842).
-    MISSION_ITEM_INT's x and y are integers (degrees × 1e7, metres × 1e4), exact as they are."""
+    MISSION_ITEM_INT's x and y are integers (degrees × 1e7, metres × 1e4), exact as they are; a
+    legacy MISSION_ITEM's x and y are float32 too (raw.xy_float32), and are read the same way
+    (latitude 36.803, not 36.803001403808594)."""
     if float32:
         raw = replace(raw, p1=shortest_float32(raw.p1), p2=shortest_float32(raw.p2), p3=shortest_float32(raw.p3),
                       p4=shortest_float32(raw.p4), z=shortest_float32(raw.z))
+        if raw.xy_float32:
+            raw = replace(raw, x=shortest_float32(raw.x), y=shortest_float32(raw.y))
     c = raw.command
     name = COMMAND_NAMES.get(c, f"command {c}")
     if c not in COMMAND_NAMES:
@@ -367,6 +382,12 @@ def _home_point(home, source: str) -> tuple[float, float] | None:
 # ---- QGC WPL 110 (MAVProxy's wp load / wp save) ----------------------------------------------------
 
 def to_wpl(mission: Mission) -> str:
+    """QGC WPL 110 with the mission's first item on line 0, not a home position: MAVProxy's wp load
+    (1.8.75, pymavlink mavwp) uploads every line, line 0 as seq 0, and this vehicle flies seq 0
+    (ArduPilot would overwrite it with home; auvemu does not), so a home line would be flown as an
+    extra first waypoint. A WPL file therefore has no home: read_mission returns None for it, and
+    its latitude/longitude waypoints are absolute (see `geodetic`). QGroundControl reads line 0 of
+    a WPL 110 file as its planned home, not as an item: use .plan files with QGC."""
     lines = ["QGC WPL 110"]
     for i, raw in enumerate(mission_items(mission)):
         params = _raw_to_params(raw)
@@ -377,6 +398,8 @@ def to_wpl(mission: Mission) -> str:
 
 
 def from_wpl(text: str, source: str) -> Mission:
+    """Every line is a mission item, line 0 included (as MAVProxy uploads it and `wp save` writes
+    what this vehicle sent): see `to_wpl`."""
     lines = text.splitlines()
     if not lines or not lines[0].strip().startswith("QGC WPL 110"):
         raise MissionFileError(f"{source}:1: expected the header 'QGC WPL 110'")
@@ -414,7 +437,9 @@ def kind_of(path: str | Path) -> str:
 
 
 def read_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | None]:
-    """A mission file of any format, and its home point if the file has one."""
+    """A mission file of any format, and its home point if the file has one: YAML's home (or the
+    default configuration's), a .plan's plannedHomePosition (None if it has none); a WPL file has
+    none (see `to_wpl`)."""
     kind = kind_of(path)
     if kind == "yaml":
         from bridge import config
@@ -466,18 +491,27 @@ def geodetic(mission: Mission, home: tuple[float, float]) -> Mission:
     MAVProxy's wp load (1.8.75; other ground stations may do the same) puts a file's x/y into MISSION_ITEM_INT
     as degrees × 1e7 whatever the frame, while MAV_FRAME_LOCAL_NED carries metres × 1e4: a
     frame-1 waypoint of 250 m went out as 2.5e9 (beyond int32: the upload stalled) and 100 m
-    arrived as 100 km. In latitude/longitude every ground station reads a waypoint right."""
+    arrived as 100 km. In latitude/longitude every ground station reads a waypoint right.
+
+    Every item of the result is checked as `from_item` checks what it reads, so that a file written
+    is a file read back: an item it would refuse (a waypoint that lands on latitude 0, longitude 0,
+    which MAVLink readers take for "no position") is a MissionFileError naming the item."""
     frame = LocalFrame(*home)
     items = []
     for n, item in enumerate(mission.items):
+        what = ""
         if isinstance(item, Waypoint) and item.local:
-            lat, lon = frame.to_geodetic(item.north_m, item.east_m)
+            lat, lon = frame.to_geodetic(item.north_m, item.east_m)  # longitude in -180..180
+            what = f"waypoint north {item.north_m!r} m, east {item.east_m!r} m"
             if not -90.0 <= lat <= 90.0:
-                raise MissionFileError(f"items[{n}]: waypoint north {item.north_m!r} m, east {item.east_m!r} m: "
-                                       f"beyond a pole from home {home[0]:g}, {home[1]:g}; expected a latitude "
-                                       "in -90..90")
-            lon = (lon + 180.0) % 360.0 - 180.0
+                raise MissionFileError(f"items[{n}]: {what}: beyond a pole from home {home[0]:g}, {home[1]:g}; "
+                                       "expected a latitude in -90..90")
             item = Waypoint(lat_deg=lat, lon_deg=lon, radius_m=item.radius_m, depth_m=item.depth_m)
+            what = f"{what} from home {home[0]:g}, {home[1]:g} is latitude {lat!r}, longitude {lon!r}: "
+        try:
+            from_item(to_item(item))
+        except ItemError as e:
+            raise MissionFileError(f"items[{n}]: {what}{e}") from None
         items.append(item)
     return Mission(tuple(items), mission.name)
 

@@ -45,6 +45,11 @@ waypoints = st.one_of(
 items = st.one_of(headings, waypoints, st.builds(SpeedChange, st.floats(0, 3, **finite)),
                   st.builds(Hold, st.floats(0.01, 1e5, **finite), st.sampled_from(["loiter_time", "delay"])))
 missions = st.builds(lambda xs: Mission(tuple(xs)), st.lists(items, max_size=12))
+# Homes anywhere a configuration allows (latitude ±89), many of them beside the antimeridian,
+# where a waypoint east or west of home is across it.
+homes = st.tuples(st.floats(-89, 89, **finite),
+                  st.one_of(st.floats(-180, 180, **finite), st.floats(179.99, 180, **finite),
+                            st.floats(-180, -179.99, **finite)))
 
 
 def canonical(m: Mission):
@@ -55,16 +60,25 @@ def canonical(m: Mission):
 FRAME = LocalFrame(*HOME)
 
 
-def assert_same_after_conversion(back: Mission, mission: Mission) -> None:
+def lands_on_null_island(mission: Mission, home: tuple[float, float]) -> bool:
+    """A north/east waypoint that is latitude 0, longitude 0 from this home: refused (MF.geodetic)."""
+    frame = LocalFrame(*home)
+    return any(isinstance(i, Waypoint) and i.local and frame.to_geodetic(i.north_m, i.east_m) == (0.0, 0.0)
+               for i in mission.items)
+
+
+def assert_same_after_conversion(back: Mission, mission: Mission, home: tuple[float, float] = HOME) -> None:
     """`back` is `mission` item for item, exactly, except north/east waypoints: the ground-station
     formats hold those as latitude/longitude about home (MF.geodetic), so they come back as
     global waypoints, compared here by position after conversion back to north/east (within
     1 mm), and exactly in everything else."""
+    frame = LocalFrame(*home)
     assert len(back.items) == len(mission.items)
     for n, (b, m) in enumerate(zip(back.items, mission.items)):
         if isinstance(m, Waypoint) and m.local:
             assert isinstance(b, Waypoint) and not b.local, f"item {n}: {b}"
-            north, east = FRAME.to_local(b.lat_deg, b.lon_deg)
+            assert -180.0 <= b.lon_deg <= 180.0, f"item {n}: {b}"
+            north, east = frame.to_local(b.lat_deg, b.lon_deg)
             assert abs(north - m.north_m) <= 1e-3 and abs(east - m.east_m) <= 1e-3, f"item {n}: {b} for {m}"
             assert (b.radius_m, b.depth_m, b.altitude_frame) == (m.radius_m, m.depth_m, "relative"), f"item {n}"
         else:
@@ -72,47 +86,59 @@ def assert_same_after_conversion(back: Mission, mission: Mission) -> None:
 
 
 @PROFILE
-@given(missions)
-def test_yaml_plan_yaml_round_trip(tmp_path_factory, mission):
+@given(missions, homes)
+def test_yaml_plan_yaml_round_trip(tmp_path_factory, mission, home):
     """YAML → .plan → YAML as `auvemu mission convert` does it: lossless for every item but
-    north/east waypoints, which the .plan holds as latitude/longitude (compared by position)."""
+    north/east waypoints, which the .plan holds as latitude/longitude about the YAML's home
+    (compared by position); the .plan's plannedHomePosition is that home."""
     d = tmp_path_factory.mktemp("rt")
     y, p, y2 = d / "a.yaml", d / "a.plan", d / "b.yaml"
-    y.write_text(MF.render(mission, "yaml", HOME))
+    y.write_text(MF.render(mission, "yaml", home))
+    first, yaml_home = MF.read_mission(y)
+    assert canonical(first) == canonical(mission) and yaml_home == home  # YAML keeps north/east as they are
+    if lands_on_null_island(first, home):
+        with pytest.raises(MF.MissionFileError, match=r"latitude 0\.0, longitude 0\.0: .*\(and not 0, 0\)"):
+            MF.render(first, "plan", home)
+        return
+    p.write_text(MF.render(first, "plan", home))
+    back, plan_home = MF.read_mission(p)
+    assert plan_home == home
+    assert_same_after_conversion(back, mission, home)
+    y2.write_text(MF.render(back, "yaml", plan_home))
+    assert MF.read_mission(y2) == (back, home)
+
+
+@PROFILE
+@given(missions, homes)
+def test_yaml_wpl_yaml_round_trip(tmp_path_factory, mission, home):
+    """YAML → WPL → YAML: as for .plan, but a WPL file has no home (MF.to_wpl): its waypoints are
+    absolute, compared about the home given to render."""
+    d = tmp_path_factory.mktemp("rt")
+    y, w, y2 = d / "a.yaml", d / "a.waypoints", d / "b.yaml"
+    y.write_text(MF.render(mission, "yaml", home))
     first, _ = MF.read_mission(y)
-    assert canonical(first) == canonical(mission)  # YAML keeps north/east as they are
-    p.write_text(MF.render(first, "plan", HOME))
-    back, home = MF.read_mission(p)
-    assert home == HOME
-    assert_same_after_conversion(back, mission)
+    if lands_on_null_island(first, home):
+        with pytest.raises(MF.MissionFileError, match=r"\(and not 0, 0\)"):
+            MF.render(first, "wpl", home)
+        return
+    w.write_text(MF.render(first, "wpl", home))
+    back, wpl_home = MF.read_mission(w)
+    assert wpl_home is None
+    assert_same_after_conversion(back, mission, home)
     y2.write_text(MF.render(back, "yaml", home))
     assert canonical(MF.read_mission(y2)[0]) == canonical(back)
 
 
 @PROFILE
-@given(missions)
-def test_yaml_wpl_yaml_round_trip(tmp_path_factory, mission):
-    """YAML → WPL → YAML: as for .plan (a WPL file has no home: it is the one given to render)."""
-    d = tmp_path_factory.mktemp("rt")
-    y, w, y2 = d / "a.yaml", d / "a.waypoints", d / "b.yaml"
-    y.write_text(MF.render(mission, "yaml", HOME))
-    first, _ = MF.read_mission(y)
-    w.write_text(MF.render(first, "wpl", HOME))
-    back, _ = MF.read_mission(w)
-    assert_same_after_conversion(back, mission)
-    y2.write_text(MF.render(back, "yaml", HOME))
-    assert canonical(MF.read_mission(y2)[0]) == canonical(back)
-
-
-@PROFILE
-@given(missions)
-def test_the_vehicles_store_and_frame_one_files_are_lossless(tmp_path_factory, mission):
+@given(missions, homes)
+def test_the_vehicles_store_and_frame_one_files_are_lossless(tmp_path_factory, mission, home):
     """The vehicle's mission store (to_plan as it is) keeps every item in its own frame, north/east
-    waypoints in MAV_FRAME_LOCAL_NED; .plan and WPL files with frame-1 items, made elsewhere, are
-    read exactly."""
+    waypoints in MAV_FRAME_LOCAL_NED, and its home; .plan and WPL files with frame-1 items, made
+    elsewhere, are read exactly."""
     d = tmp_path_factory.mktemp("rt")
     p, w = d / "a.plan", d / "a.waypoints"
-    p.write_text(MF.to_plan(mission, HOME))
+    p.write_text(MF.to_plan(mission, home))
+    assert MF.read_mission(p)[1] == home
     w.write_text(MF.to_wpl(mission))
     assert canonical(MF.read_mission(p)[0]) == canonical(MF.read_mission(w)[0]) == canonical(mission)
 
@@ -136,6 +162,8 @@ def test_north_east_waypoints_are_written_as_latitude_longitude_for_ground_stati
 
 
 def test_frame_one_waypoints_in_files_made_elsewhere_are_read(tmp_path):
+    """MAV_FRAME_LOCAL_NED z is −depth here (z −3: 3 m down), as auvemu has always written it
+    (see the module's "Depth"): the vehicle's stored missions hold it that way."""
     wpl = tmp_path / "w.waypoints"
     wpl.write_text("QGC WPL 110\n0\t1\t1\t16\t0\t0\t0\t0\t100.5\t-20.25\t-3\t1\n")
     plan = tmp_path / "p.plan"
@@ -203,8 +231,84 @@ def test_a_speed_uploaded_over_mavlink_is_stored_as_sent(tmp_path):
 @settings(max_examples=300, derandomize=True, deadline=None)
 @given(st.floats(width=32))
 def test_shortest_float32_is_the_same_float32(x):
+    """The same float32 bit for bit (−0.0 stays −0.0), never a longer decimal."""
     y = MF.shortest_float32(x)
-    assert (math.isnan(x) and math.isnan(y)) or (f32(y) == x and len(repr(y)) <= len(repr(x)))
+    assert (math.isnan(x) and math.isnan(y)) or (F32.pack(y) == F32.pack(x) and len(repr(y)) <= len(repr(x)))
+
+
+def test_legacy_mission_item_positions_are_read_as_the_decimal_that_was_meant():
+    """Regression: a legacy MISSION_ITEM carries x/y as float32 as well as params 1–4 and z, but
+    only those were shortened: latitude 36.803 was stored as 36.803001403808594. A raw item marked
+    xy_float32 (raw_from_message, for MISSION_ITEM) has x/y shortened too; MISSION_ITEM_INT's
+    are exact and are not."""
+    raw = MF.RawItem(16, 3, 0.0, f32(2.3), 0.0, math.nan, f32(36.803), f32(-121.88), f32(-1.1), xy_float32=True)
+    assert f32(36.803) == 36.803001403808594
+    assert MF.from_item(raw, float32=True) == Waypoint(lat_deg=36.803, lon_deg=-121.88, radius_m=2.3, depth_m=1.1)
+    local = MF.RawItem(16, 1, x=f32(120.3), y=f32(-40.7), z=f32(-2.2), xy_float32=True)
+    assert MF.from_item(local, float32=True) == Waypoint(north_m=120.3, east_m=-40.7, depth_m=2.2)
+    exact = 1799921875 / 1e7  # MISSION_ITEM_INT y: a float32 (179.9921875) whose shortest float32 decimal is shorter
+    assert f32(exact) == exact and MF.shortest_float32(exact) != exact
+    assert MF.from_item(MF.RawItem(16, 3, x=10.0, y=exact), float32=True).lon_deg == exact
+    assert MF.from_item(raw) == MF.from_item(MF.RawItem(16, 3, 0.0, f32(2.3), 0.0, math.nan, f32(36.803), f32(-121.88),
+                                                        f32(-1.1)))  # files: exact, as they are
+    assert MF.from_item(raw).lat_deg == 36.803001403808594
+
+
+def test_a_converted_waypoint_that_would_be_refused_is_refused_when_converting(tmp_path):
+    """Regression: home 0, 0 and a waypoint at north 0, east 0 was written as latitude 0,
+    longitude 0, which from_item then refuses ("not 0, 0"): the file could not be read back. The
+    conversion checks every item as from_item does and names the item."""
+    mission = Mission((SpeedChange(1.0), Waypoint(north_m=0.0, east_m=0.0, depth_m=2.0)))
+    for kind in ("plan", "wpl"):
+        with pytest.raises(MF.MissionFileError) as e:
+            MF.render(mission, kind, (0.0, 0.0))
+        assert str(e.value) == ("items[1]: waypoint north 0.0 m, east 0.0 m from home 0, 0 is latitude 0.0, "
+                                "longitude 0.0: NAV_WAYPOINT: latitude 0.0: expected -90..90 (and not 0, 0)")
+    assert "north_m: 0.0" in MF.render(mission, "yaml", (0.0, 0.0))  # YAML keeps north/east: nothing to refuse
+    src, dst = tmp_path / "null.yaml", tmp_path / "null.plan"
+    src.write_text("home: {lat_deg: 0, lon_deg: 0}\nitems:\n  - waypoint: {north_m: 0, east_m: 0}\n")
+    r = convert(src, dst)
+    assert r.returncode == 2 and not dst.exists() and r.stderr.count("\n") == 1
+    assert r.stderr == (f"auvemu: error: {src}: items[0]: waypoint north 0.0 m, east 0.0 m from home 0, 0 is "
+                        f"latitude 0.0, longitude 0.0: NAV_WAYPOINT: latitude 0.0: expected -90..90 (and not 0, 0) "
+                        f"(writing {dst})\n")
+
+
+def test_a_waypoint_across_the_antimeridian_converts_to_where_it_was(tmp_path):
+    """Regression: home 10, 179.9995 and a waypoint 200 m east was written as longitude −179.99867
+    (right), but read back 39 469 971 m west of home: to_local did not take the longitude
+    difference the short way round."""
+    home = (10.0, 179.9995)
+    src, plan, wpl = tmp_path / "a.yaml", tmp_path / "a.plan", tmp_path / "a.waypoints"
+    src.write_text(f"home: {{lat_deg: {home[0]}, lon_deg: {home[1]}}}\nitems:\n"
+                   "  - waypoint: {north_m: 0, east_m: 200}\n  - waypoint: {north_m: 50, east_m: -300}\n")
+    assert convert(src, plan).returncode == 0 and convert(plan, wpl).returncode == 0  # wpl: about the plan's home
+    lon = json.loads(plan.read_text())["mission"]["items"][0]["params"][5]
+    assert -180.0 < lon < -179.998
+    planned = MF.read_mission(src)[0]
+    for path in (plan, wpl):
+        assert_same_after_conversion(MF.read_mission(path)[0], planned, home)
+    frame = LocalFrame(*home)
+    assert frame.to_local(*frame.to_geodetic(0.0, 200.0)) == pytest.approx((0.0, 200.0), abs=1e-6)
+
+
+def test_wpl_line_zero_is_the_first_item_as_mavproxy_uploads_it(tmp_path):
+    """A WPL file holds no home (MF.to_wpl): MAVProxy's wp load uploads every line, line 0 as seq 0
+    (pymavlink's MAVWPLoader, which wp load uses, loads it as an item), and this vehicle flies
+    seq 0, so a home line would reach the vehicle as an extra first waypoint. Line 0 is the
+    mission's first item, read back as one; read_mission gives no home for a WPL file."""
+    from pymavlink import mavwp
+
+    home = (10.0, 20.0)
+    mission = Mission((Waypoint(north_m=100.0, east_m=0.0), SpeedChange(1.0)))
+    w = tmp_path / "h.waypoints"
+    w.write_text(MF.render(mission, "wpl", home))
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(w)) == len(mission.items)  # what wp load sends: MISSION_COUNT 2
+    assert (loader.wp(0).seq, loader.wp(0).command, loader.wp(0).x) == (0, 16, LocalFrame(*home).to_geodetic(100.0, 0.0)[0])
+    back, wpl_home = MF.read_mission(w)
+    assert wpl_home is None and len(back.items) == 2
+    assert_same_after_conversion(back, mission, home)
 
 
 def test_a_required_nullable_leaf():

@@ -152,7 +152,8 @@ def test_legacy_mission_item_upload(vehicle):
     ack = c.wait("MISSION_ACK", since=since)
     assert ack.type == M.MAV_MISSION_ACCEPTED
     (item,) = items_of(emu)
-    assert item.lat_deg == pytest.approx(36.8040, abs=1e-6)
+    # MISSION_ITEM's x, y are float32: kept as the decimal that was meant, not 36.80400085449219
+    assert (item.lat_deg, item.lon_deg) == (36.804, -121.879)
 
 
 def test_clear_all(vehicle):

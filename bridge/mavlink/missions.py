@@ -53,7 +53,7 @@ def raw_from_message(msg) -> RawItem:
     else:
         x, y = float(msg.x), float(msg.y)
     return RawItem(msg.command, msg.frame, msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z,
-                   msg.autocontinue)
+                   msg.autocontinue, xy_float32=msg.get_type() != "MISSION_ITEM_INT")  # legacy: float32 x, y
 
 
 def _int32(x: float) -> int:
