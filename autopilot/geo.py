@@ -20,7 +20,9 @@ def wrap_pi(angle_rad: float) -> float:
 def wrap_180(angle_deg: float) -> float:
     """The angle in −180..180 degrees; one already in that range is returned as it is, bit for
     bit (math.remainder is exact)."""
-    return angle_deg if -180.0 <= angle_deg <= 180.0 else math.remainder(angle_deg, 360.0)
+    if -180.0 <= angle_deg <= 180.0 or not math.isfinite(angle_deg):  # NaN, ±inf: left for the caller
+        return angle_deg
+    return math.remainder(angle_deg, 360.0)
 
 
 def wrap_2pi(angle_rad: float) -> float:

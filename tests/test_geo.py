@@ -52,3 +52,13 @@ def test_north_east_round_trips_everywhere(home, north, east):
     assert -180.0 <= lon <= 180.0
     n, e = f.to_local(lat, lon)
     assert abs(n - north) <= 1e-6 and abs(e - east) <= 1e-6
+
+
+def test_non_finite_angles_pass_through_for_the_caller_to_judge():
+    """Regression (the MAVLink fuzz campaign): an infinite east position reached wrap_180 from
+    GLOBAL_POSITION_INT and math.remainder raised, failing the telemetry handler."""
+    from autopilot.geo import wrap_180
+
+    assert wrap_180(math.inf) == math.inf and wrap_180(-math.inf) == -math.inf and math.isnan(wrap_180(math.nan))
+    lat, lon = LocalFrame(10.0, 20.0).to_geodetic(0.0, math.inf)
+    assert lat == 10.0 and lon == math.inf
