@@ -49,17 +49,24 @@ class Emulator:
         keep_log: bool = False,
         can_log: str | Path | None = None,
         mission_file: str | Path | None = None,
+        require_mission_items: bool = False,
     ) -> None:
+        """Everything that can refuse (configuration, stored files, MAVLink endpoints) is checked
+        before a log file is opened: a refused start leaves what the user saved as it was."""
         from dataclasses import replace
 
-        from bridge.missionfile import MissionStore
+        from bridge.missionfile import MissionFileError, MissionStore
 
         self.cfg = config.load(config=config_file, mission=mission, overrides=overrides)
+        if require_mission_items and not self.cfg.mission.items:
+            raise MissionFileError(f"{mission}: items: the mission has no items; expected at least one heading, "
+                                   "waypoint, speed or hold item (without --mission the vehicle waits for one from "
+                                   "a ground station)")
         self.mission_store = MissionStore(mission_file, (self.cfg.home_lat_deg, self.cfg.home_lon_deg))
         if mission is None and not self.cfg.mission.items:  # the store loads when no mission is given
             stored_mission = self.mission_store.load()  # MissionFileError: one line naming the file
             if stored_mission is not None:
-                self.cfg = replace(self.cfg, mission=stored_mission)
+                self.cfg = replace(self.cfg, mission=stored_mission, items_source=str(self.mission_store.path))
         self.store = ParamStore(params_file)
         stored = self.store.load()  # ParamFileError: a one-line message naming the file and line
         cfg = self.cfg
@@ -71,6 +78,27 @@ class Emulator:
 
                 raise ParamFileError(f"{self.store.path}: the stored parameters do not work with the configuration: "
                                      f"{why}; change or remove the file")
+        from autopilot.params import Params
+        from bridge.mavlink.links import open_link
+
+        ids = Params(values=cfg.params)
+        links = []  # opened before the logs: a port in use refuses the start with nothing truncated
+        try:
+            for url in mavlink:
+                links.append(open_link(url, int(ids["MAV_SYS_ID"]), int(ids["MAV_COMP_ID"])))
+        except Exception:
+            for link in links:
+                link.close()
+            raise
+        try:
+            self._open(cfg, links, speedup, log_dir, bus, signing_passphrase, keep_log, can_log, start_mission)
+        except Exception:
+            for link in links:
+                link.close()
+            raise
+
+    def _open(self, cfg, links, speedup, log_dir, bus, signing_passphrase, keep_log, can_log, start_mission) -> None:
+        """The simulation, its logs and the MAVLink vehicle on the links already open."""
         self.log_dir = Path(log_dir) if log_dir else None
         # Logs that cannot be written (a read-only directory, a full disk) stop logging, not the
         # vehicle; the vehicle says so (STATUSTEXT) once per log. An explicit --can-log that cannot
@@ -99,7 +127,7 @@ class Emulator:
         self.sim.recorder.enabled = keep_log or self.csv is not None
         try:
             self.vehicle = MavlinkVehicle(
-                self.sim.firmware, self.sim.frame, list(mavlink), boot_unix_s=self.sim.scheduler.boot_unix_s,
+                self.sim.firmware, self.sim.frame, links, boot_unix_s=self.sim.scheduler.boot_unix_s,
                 tlog=self.log_dir / "mavlink.tlog" if self.log_dir else None,
                 signing_passphrase=signing_passphrase, param_store=self.store, mission_store=self.mission_store,
                 start_values=self.cfg.params,  # without the stored file: what PREFLIGHT_STORAGE reset returns to
@@ -224,7 +252,8 @@ class Emulator:
         self.sim.scheduler.request_stop()
 
     def close(self) -> None:
-        """Stop the links, flush the logs and save the parameters."""
+        """Stop the links, flush the logs, and save the parameters if their last save failed
+        (every accepted write is saved when it is made: a file nobody changed is left alone)."""
         if self._closed:
             return
         self._closed = True
@@ -232,7 +261,7 @@ class Emulator:
         self.sim.close()
         if self.csv:
             self.csv.close()
-        if self.store.values:
+        if self.store.values and self.store.error is not None:  # a retry of a save that failed
             self.store.save()
 
     def __enter__(self) -> "Emulator":

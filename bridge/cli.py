@@ -50,7 +50,9 @@ def _writable_output(path: str, flag: str, in_place: bool = True) -> None:
     p = Path(path)
     if p.is_dir():
         raise UsageError(f"{flag} {path}: is a directory; expected a file name")
-    if in_place and p.exists() and os.access(p, os.W_OK):
+    if in_place and p.exists():
+        if not os.access(p, os.W_OK):
+            raise UsageError(f"{flag} {path}: the file cannot be written")
         return
     parent = p.resolve().parent
     if not parent.is_dir():
@@ -176,6 +178,8 @@ def cmd_compare(args) -> int:
     from bridge.runner import run_mission
 
     path = _mission_path(args.file)
+    if args.plot:
+        _writable_output(args.plot, "--plot")
     runs = []
     for ctl, sw in COMPARE_SET:
         ov = {"autopilot.controller": ctl}
@@ -331,14 +335,10 @@ def _run_vehicle(args, real_stdout) -> int:
                        params_file=None if args.params == "none" else args.params, log_dir=args.log_dir,
                        bus=_bus(args), signing_passphrase=args.signing_passphrase, start_mission=args.start,
                        keep_log=bool(args.mission), can_log=args.can_log,
-                       mission_file=None if args.mission_store == "none" else args.mission_store)
+                       mission_file=None if args.mission_store == "none" else args.mission_store,
+                       require_mission_items=bool(args.mission))
     except (LinkError, ParamFileError, MissionFileError) as e:
         raise UsageError(str(e)) from None
-    if args.mission and not emu.cfg.mission.items:  # as `auvemu mission` refuses it: nothing in the file
-        emu.close()
-        raise UsageError(f"{args.mission}: items: the mission has no items; expected at least one heading, "
-                         "waypoint, speed or hold item (without --mission the vehicle waits for one from a "
-                         "ground station)")
     stop = lambda *_: emu.stop()  # noqa: E731
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
@@ -389,6 +389,9 @@ def cmd_params(args) -> int:
         return 0
     if not args.file:
         raise UsageError(f"params {args.action}: give the FILE to {'write' if args.action == 'export' else 'read'}")
+    if args.params == "none":  # `run --params none` keeps no file; here there must be one
+        raise UsageError(f"params {args.action}: --params none names no parameter file; give the vehicle's "
+                         "(default ./auvemu.parm)")
     try:
         store = paramfile.ParamStore(args.params)
         stored = store.load()

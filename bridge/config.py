@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -304,6 +304,7 @@ class SimConfig:
     bus: BusSpec = BusSpec("loopback")
     bus_wait_s: float = 2.0
     sources: tuple[str, ...] = field(default=(), compare=False)
+    items_source: str = field(default="configuration", compare=False)  # the file the items came from
 
     @property
     def plant_name(self) -> str:
@@ -460,6 +461,8 @@ def _check_autopilot(data: Any, source: str) -> dict[str, float | int]:
             raise ConfigError(f"{source}: {kp}: unknown key{hint}; see `auvemu params list` for the allowed keys")
         if p.readonly:
             raise ConfigError(f"{source}: {kp}: {p.name} is read-only; remove the key")
+        if isinstance(value, bool) and p.choices and set(p.choices.values()) == {"off", "on"}:
+            value = "on" if value else "off"  # YAML 1.1 reads an unquoted on/off (yes/no) as a boolean
         try:
             out[p.name] = p.coerce(value)
         except ValueError as e:
@@ -626,16 +629,19 @@ def assemble(layers: list[Layer]) -> SimConfig:
     tree = _defaults(SCHEMA)
     params: dict = {}
     items: list = []
+    items_source = "configuration"
     events: list = []
     for layer in stack:
         tree = _merge(tree, layer.tree)
         params.update(layer.params)
         if layer.items is not None:
             items = layer.items
+            items_source = layer.source
         if layer.events is not None:
             events = layer.events
     sources = tuple(layer.source for layer in stack)
     cfg = _build(tree, params, items, events, sources, [(layer.source, layer.tree) for layer in stack])
+    cfg = replace(cfg, items_source=items_source)
     why = params_problem(cfg.params)
     if why:
         last = sources[-1] if sources else "configuration"
@@ -718,6 +724,25 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
         bus_wait_s=tree["bus"]["wait_s"],
         sources=sources,
     )
+
+
+def check_reach(cfg: "SimConfig") -> None:
+    """Before a mission runs: a latitude/longitude waypoint must lie within LOCAL_MAX_M of home, as
+    a north/east one must. A mission planned elsewhere (a WPL file holds no home, so it runs on the
+    configuration's) would otherwise send the vehicle thousands of kilometres and never finish.
+    (Converting such a file is fine: only running it is refused.)"""
+    from autopilot.geo import LocalFrame
+    from autopilot.mission import Waypoint
+
+    frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
+    for i, item in enumerate(cfg.mission.items):
+        if isinstance(item, Waypoint) and not item.local:
+            far = math.hypot(*frame.to_local(item.lat_deg, item.lon_deg))
+            if far > LOCAL_MAX_M:
+                raise ConfigError(
+                    f"{cfg.items_source}: items[{i}].waypoint: {item.lat_deg:g}, {item.lon_deg:g} is "
+                    f"{far / 1000:,.0f} km from home {cfg.home_lat_deg:g}, {cfg.home_lon_deg:g}; "
+                    f"expected within {LOCAL_MAX_M / 1000:g} km (set home: to the mission's area)")
 
 
 def _bus_spec(bus: dict, layers_meta) -> BusSpec:

@@ -167,7 +167,9 @@ def from_item(raw: RawItem, *, float32: bool = False) -> MissionItem:
             if not (math.isfinite(raw.y) and abs(raw.y) <= LOCAL_MAX_M):
                 raise _invalid(6, f"{name}: east {raw.y!r} m: expected within {LOCAL_MAX_M / 1e3:g} km of home")
             return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0)
-        if not (math.isfinite(raw.x) and -90.0 <= raw.x <= 90.0) or raw.x == 0.0 and raw.y == 0.0:
+        # (0, 0) means "no position"; so does anything MISSION_ITEM_INT's degrees × 1e7 rounds to it
+        if not (math.isfinite(raw.x) and -90.0 <= raw.x <= 90.0) or (
+                math.isfinite(raw.y) and round(raw.x * 1e7) == 0 and round(raw.y * 1e7) == 0):
             raise _invalid(5, f"{name}: latitude {raw.x!r}: expected -90..90 (and not 0, 0)")
         if not (math.isfinite(raw.y) and -180.0 <= raw.y <= 180.0):
             raise _invalid(6, f"{name}: longitude {raw.y!r}: expected -180..180")

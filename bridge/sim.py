@@ -34,7 +34,7 @@ from autopilot.messages import (
 from autopilot.modes import ModeId
 from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
-from bridge.config import HEALTH_NAMES, SimConfig, check_events
+from bridge.config import HEALTH_NAMES, SimConfig, check_events, check_reach
 from bridge.canbus import BusSpec, BusSpecError, FrameLog, open_bus, private_channel
 from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.memory_bus import MemoryBus
@@ -190,6 +190,7 @@ class Simulation:
         self, cfg: SimConfig, *, clock: Clock | None = None, record: bool = True, can_log: str | None = None,
         bus: BusSpec | None = None,
     ) -> None:
+        check_reach(cfg)  # ConfigError: a waypoint thousands of km from home
         self.cfg = cfg
         self.params = Params(values=cfg.params)
         self.rate_hz = int(self.params["LOOP_RATE_HZ"])

@@ -357,3 +357,83 @@ def test_convert_onto_its_own_input_is_refused_and_the_file_kept(tmp_path):
     r = auvemu("mission", "convert", f, tmp_path / "." / "m.yaml", check=False)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "is the input file" in r.stderr
     assert f.read_text() == text
+
+
+def _saved_files(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    files = {logs / "run.csv": "precious run\n", logs / "can.log": "precious frames\n",
+             logs / "mavlink.tlog": "precious tlog\n", tmp_path / "keep.parm": "# my notes\nHSM_BETA 1.5\n"}
+    for f, text in files.items():
+        f.write_text(text)
+    return logs, files
+
+
+def test_a_refused_start_leaves_the_logs_and_parameters_as_they_were(tmp_path):
+    """Regression: a run refused for an empty --mission had already emptied run.csv, can.log and
+    mavlink.tlog in --log-dir and rewritten the parameter file without its comments."""
+    logs, files = _saved_files(tmp_path)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("name: empty\n")
+    r = auvemu("run", "--mission", empty, "--lockstep", "--duration", "5", "--log-dir", logs,
+               "--params", tmp_path / "keep.parm", "--mission-store", "none", "--mavlink", "tcpin:127.0.0.1:0",
+               check=False)
+    assert r.returncode == 2 and "the mission has no items" in r.stderr
+    assert {f: f.read_text() for f in files} == files
+
+
+def test_a_port_in_use_refuses_the_start_before_any_log_is_opened(tmp_path):
+    import socket
+
+    logs, files = _saved_files(tmp_path)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = auvemu("run", "--lockstep", "--duration", "5", "--log-dir", logs, "--params", tmp_path / "keep.parm",
+                   "--mission-store", "none", "--mavlink", f"tcpin:127.0.0.1:{port}", check=False)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and str(port) in r.stderr
+    assert {f: f.read_text() for f in files} == files
+
+
+def test_a_run_that_changes_no_parameter_leaves_the_file_as_the_user_wrote_it(tmp_path):
+    f = tmp_path / "keep.parm"
+    f.write_text("# tuned for the tank tests\nHSM_BETA 1.5\n")
+    r = auvemu("run", "--lockstep", "--duration", "3", "--params", f, "--mission-store", "none",
+               "--mavlink", "udpout:127.0.0.1:9")
+    assert "stopped at 3.0 s" in r.stdout
+    assert f.read_text() == "# tuned for the tank tests\nHSM_BETA 1.5\n"
+
+
+def test_params_import_and_export_need_a_real_parameter_file(tmp_path):
+    """`--params none` means "no file" for `run`; `params import` used to write a file named none."""
+    src = tmp_path / "s.parm"
+    src.write_text("HSM_BETA 2\n")
+    for action, f in (("import", src), ("export", tmp_path / "out.parm")):
+        r = subprocess.run([sys.executable, "-m", "bridge.cli", "params", action, str(f), "--params", "none"],
+                           capture_output=True, text=True, cwd=tmp_path, timeout=60)
+        assert r.returncode == 2 and r.stderr.startswith(f"auvemu: error: params {action}: --params none names no")
+    assert not (tmp_path / "none").exists()
+
+
+def test_compare_checks_its_plot_before_the_five_runs(tmp_path):
+    out = tmp_path / "no" / "x.png"
+    r = auvemu("compare", MISSIONS / "paper_step.yaml", "--plot", out, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: --plot {out}: no such directory {out.parent}\n"
+
+
+def test_a_wpl_mission_planned_about_another_home_is_refused_not_run_for_an_hour(tmp_path):
+    """A WPL file holds no home: converted from a YAML with home 10, 20, its waypoint is 13 000 km
+    from the default home. It used to run for max_duration_s and report NOT finished."""
+    src, wpl, home = tmp_path / "h.yaml", tmp_path / "h.waypoints", tmp_path / "home.yaml"
+    src.write_text("name: h\nhome: {lat_deg: 10, lon_deg: 20}\nitems:\n  - waypoint: {north_m: 100, east_m: 0}\n")
+    auvemu("mission", "convert", src, wpl)
+    r = auvemu("mission", wpl, check=False)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert r.stderr.startswith(f"auvemu: error: {wpl}: items[0].waypoint: 10.0009, 20 is 13,006 km from home "
+                               "36.803, -121.88; expected within 200 km")
+    home.write_text("home: {lat_deg: 10, lon_deg: 20}\n")
+    report = json.loads(auvemu("mission", wpl, "--config", home, "--json").stdout)
+    (w,) = report["waypoints"]
+    assert w["reached"] and w["north_m"] == pytest.approx(100.0, abs=0.01)

@@ -35,7 +35,8 @@ headings = st.builds(
 )
 waypoints = st.one_of(
     st.builds(lambda la, lo, r, d, f: Waypoint(lat_deg=la, lon_deg=lo, radius_m=r, depth_m=d, altitude_frame=f),
-              st.floats(-89, 89, **finite).filter(lambda x: x != 0), st.floats(-180, 180, **finite),
+              # a latitude of 0 to MISSION_ITEM_INT's 1e-7° would make (0, 0) "no position" possible
+              st.floats(-89, 89, **finite).filter(lambda x: round(x * 1e7) != 0), st.floats(-180, 180, **finite),
               st.one_of(st.none(), st.floats(0.5, 500, **finite)), st.floats(-100, 100, **finite),
               st.sampled_from(["relative", "amsl"])),
     st.builds(lambda n, e, r, d: Waypoint(north_m=n, east_m=e, radius_m=r, depth_m=d),
@@ -61,9 +62,11 @@ FRAME = LocalFrame(*HOME)
 
 
 def lands_on_null_island(mission: Mission, home: tuple[float, float]) -> bool:
-    """A north/east waypoint that is latitude 0, longitude 0 from this home: refused (MF.geodetic)."""
+    """A north/east waypoint that is latitude 0, longitude 0 from this home, to MISSION_ITEM_INT's
+    1e-7° (degrees × 1e7 rounding to 0, 0): refused (MF.geodetic)."""
     frame = LocalFrame(*home)
-    return any(isinstance(i, Waypoint) and i.local and frame.to_geodetic(i.north_m, i.east_m) == (0.0, 0.0)
+    return any(isinstance(i, Waypoint) and i.local
+               and tuple(round(d * 1e7) for d in frame.to_geodetic(i.north_m, i.east_m)) == (0, 0)
                for i in mission.items)
 
 
@@ -402,3 +405,12 @@ def test_convert_command(tmp_path):
     r = convert(tmp_path / "missing.yaml", plan)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cannot read" in r.stderr
     assert "mission convert: expected IN and OUT" in convert(plan).stderr
+
+
+def test_a_position_that_rounds_to_0_0_on_the_wire_is_no_position():
+    """Regression: 3e-8° from (0, 0) passed convert but became integers 0, 0 in MISSION_ITEM_INT,
+    refused at upload. Anything within 5e-8° of (0, 0) is refused everywhere alike."""
+    for lat, lon in ((0.0, 0.0), (3e-8, -3e-8), (-4.9e-8, 0.0)):
+        with pytest.raises(MF.ItemError, match=r"\(and not 0, 0\)"):
+            MF.from_item(MF.RawItem(16, 3, x=lat, y=lon))
+    assert MF.from_item(MF.RawItem(16, 3, x=1e-7, y=0.0)).lat_deg == 1e-7  # one unit of 1e-7°: a position

@@ -86,3 +86,32 @@ def test_the_dumper_writes_what_it_did_otherwise():
     assert yaml.dump(doc, Dumper=StrictDumper) == yaml.safe_dump(doc)
     assert yaml.load(yaml.dump(doc, Dumper=StrictDumper), Loader=StrictLoader) == doc
     assert yaml.safe_dump({"a": "2e3"}) == "a: 2e3\n"  # plain SafeDumper is not changed
+
+
+@pytest.mark.parametrize("text, value", [("on", 1), ("off", 0), ("yes", 1), ("no", 0), ("true", 1), ("'on'", 1)])
+def test_an_on_off_parameter_takes_unquoted_on_and_off(tmp_yaml, text, value):
+    """Regression: the README's example `crab_compensation: on` was refused, because YAML 1.1 reads
+    an unquoted on as the boolean True ("True is not allowed; expected one of off (0), on (1)")."""
+    p = tmp_yaml(f"autopilot:\n  guidance: {{crab_compensation: {text}}}\n")
+    assert config.load(mission=p).params["GUID_CRAB"] == value
+
+
+def test_a_boolean_for_a_parameter_that_is_not_on_off_is_still_refused(tmp_yaml):
+    p = tmp_yaml("autopilot:\n  controller: yes\n")
+    assert "autopilot.controller: True is not allowed; expected one of" in load_error(p)
+
+
+def test_the_readme_mission_example_loads_as_written(tmp_path):
+    """The first YAML block of README.md, as a newcomer would copy it into config/missions/."""
+    import shutil
+
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "missions").mkdir()
+    shutil.copytree(ROOT / "config" / "vehicles", tmp_path / "vehicles")
+    f = tmp_path / "missions" / "survey.yaml"
+    f.write_text(block)
+    cfg = config.load(mission=f)
+    assert cfg.name == "survey" and cfg.params["GUID_CRAB"] == 1 and len(cfg.mission.items) == 5

@@ -109,7 +109,7 @@ class MavlinkVehicle:
         self,
         firmware: Firmware,
         frame: LocalFrame,
-        urls: list[str],
+        urls: list,
         *,
         boot_unix_s: float,
         tlog: str | Path | None = None,
@@ -137,8 +137,8 @@ class MavlinkVehicle:
         self.last_handler_error: str | None = None
         self.links: list[Link] = []
         try:
-            for url in urls:
-                self.links.append(open_link(url, self.sysid, self.compid))
+            for url in urls:  # a connection string, or a link already open (bridge/api.py opens them first)
+                self.links.append(url if isinstance(url, Link) else open_link(url, self.sysid, self.compid))
         except Exception:
             self.close()
             raise
