@@ -732,17 +732,13 @@ def check_reach(cfg: "SimConfig") -> None:
     configuration's) would otherwise send the vehicle thousands of kilometres and never finish.
     (Converting such a file is fine: only running it is refused.)"""
     from autopilot.geo import LocalFrame
-    from autopilot.mission import Waypoint
+    from bridge.missionfile import reach_problem
 
     frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
     for i, item in enumerate(cfg.mission.items):
-        if isinstance(item, Waypoint) and not item.local:
-            far = math.hypot(*frame.to_local(item.lat_deg, item.lon_deg))
-            if far > LOCAL_MAX_M:
-                raise ConfigError(
-                    f"{cfg.items_source}: items[{i}].waypoint: {item.lat_deg:g}, {item.lon_deg:g} is "
-                    f"{far / 1000:,.0f} km from home {cfg.home_lat_deg:g}, {cfg.home_lon_deg:g}; "
-                    f"expected within {LOCAL_MAX_M / 1000:g} km (set home: to the mission's area)")
+        why = reach_problem(item, frame)
+        if why:
+            raise ConfigError(f"{cfg.items_source}: items[{i}].waypoint: {why} (set home: to the mission's area)")
 
 
 def _bus_spec(bus: dict, layers_meta) -> BusSpec:

@@ -58,6 +58,18 @@ NO_CHANGE = -1.0  # MAV_CMD_DO_CHANGE_SPEED's speed for "no change"
 # A local waypoint's north and east: MISSION_ITEM_INT carries them as metres × 1e4 in an int32
 # (±214.7 km), so a mission must stay within that to be downloaded as it was uploaded.
 LOCAL_MAX_M = 200_000.0
+
+
+def reach_problem(item: MissionItem, frame: LocalFrame) -> str | None:
+    """Why a latitude/longitude waypoint is out of reach of this home (more than LOCAL_MAX_M
+    away, as no north/east one may be), or None: a mission planned about another home."""
+    if not isinstance(item, Waypoint) or item.local:
+        return None
+    far = math.hypot(*frame.to_local(item.lat_deg, item.lon_deg))
+    if far <= LOCAL_MAX_M:
+        return None
+    return (f"{item.lat_deg:g}, {item.lon_deg:g} is {far / 1000:,.0f} km from home "
+            f"{frame.home_lat_deg:g}, {frame.home_lon_deg:g}; expected within {LOCAL_MAX_M / 1000:g} km")
 COMMAND_NAMES = {CMD_NAV_WAYPOINT: "NAV_WAYPOINT", CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME", CMD_NAV_DELAY: "NAV_DELAY",
                  CMD_CONDITION_YAW: "CONDITION_YAW", CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
 

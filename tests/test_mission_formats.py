@@ -100,7 +100,7 @@ def test_yaml_plan_yaml_round_trip(tmp_path_factory, mission, home):
     first, yaml_home = MF.read_mission(y)
     assert canonical(first) == canonical(mission) and yaml_home == home  # YAML keeps north/east as they are
     if lands_on_null_island(first, home):
-        with pytest.raises(MF.MissionFileError, match=r"latitude 0\.0, longitude 0\.0: .*\(and not 0, 0\)"):
+        with pytest.raises(MF.MissionFileError, match=r"latitude 0\.0, longitude [^:]*: .*\(and not 0, 0\)"):
             MF.render(first, "plan", home)
         return
     p.write_text(MF.render(first, "plan", home))

@@ -416,3 +416,21 @@ def test_an_uploaded_mission_survives_a_restart(tmp_path):
         first = items_of(emu)
     with Emulator(**kw) as emu:
         assert items_of(emu) == first
+
+
+def test_a_waypoint_planned_about_another_home_is_refused_and_the_old_mission_kept(vehicle):
+    """A waypoint 13 000 km from the vehicle's home is a mission planned elsewhere: refused with
+    MAV_MISSION_INVALID_PARAM5 (its latitude) and a STATUSTEXT saying how far, not flown towards."""
+    emu, c = vehicle
+    assert upload(c, LAWN).type == M.MAV_MISSION_ACCEPTED
+    before = items_of(emu)
+    far = dict(seq=0, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=M.MAV_CMD_NAV_WAYPOINT, current=1,
+               autocontinue=1, param1=0, param2=0, param3=0, param4=0, x=int(10.0009 * 1e7), y=int(20.0 * 1e7), z=0.0)
+    c.mark()
+    ack = upload(c, [far])
+    assert ack.type == M.MAV_MISSION_INVALID_PARAM5_X
+    assert items_of(emu) == before
+    (text,) = [t for t in c.texts() if t.startswith("Mission upload refused")]
+    assert "item 0: waypoint 10.0009, 20 is 13,006 km from home 36.803, -121.88; expected within 200 km" in text
+    near = dict(far, x=int(36.81 * 1e7), y=int(-121.87 * 1e7))
+    assert upload(c, [near]).type == M.MAV_MISSION_ACCEPTED

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from autopilot.mission import Mission
 from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.links import Channel
-from bridge.missionfile import FRAME_LOCAL_NED, ItemError, RawItem, from_item, mission_items
+from bridge.missionfile import FRAME_LOCAL_NED, ItemError, RawItem, from_item, mission_items, reach_problem
 
 ITEM_TIMEOUT_S = 1.5  # the developer guide's default protocol time-out
 MAX_RETRIES = 5
@@ -205,6 +205,10 @@ class MissionService:
             item = from_item(raw_from_message(msg), float32=True)  # params were float32 on the wire
         except ItemError as e:
             self._abort(up, e.result, f"item {msg.seq}: {e}")
+            return
+        far = reach_problem(item, self.v.frame)  # planned about another home: thousands of km away
+        if far:
+            self._abort(up, M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: waypoint {far}")
             return
         up.items.append(item)
         up.raws.append(raw_from_message(msg))
