@@ -66,7 +66,17 @@ class Emulator:
         if mission is None and not self.cfg.mission.items:  # the store loads when no mission is given
             stored_mission = self.mission_store.load()  # MissionFileError: one line naming the file
             if stored_mission is not None:
-                self.cfg = replace(self.cfg, mission=stored_mission, items_source=str(self.mission_store.path))
+                from autopilot.geo import LocalFrame
+                from bridge.missionfile import reach_problem
+                from bridge.paramfile import warn_stderr
+
+                frame = LocalFrame(self.cfg.home_lat_deg, self.cfg.home_lon_deg)
+                far = next((w for w in map(lambda i: reach_problem(i, frame), stored_mission.items) if w), None)
+                if far:  # uploaded about another home: start without it, and keep the file as it is
+                    warn_stderr(f"{self.mission_store.path}: the stored mission is not loaded: waypoint {far}; "
+                                "the file is kept (--mission-store none starts without it)")
+                else:
+                    self.cfg = replace(self.cfg, mission=stored_mission, items_source=str(self.mission_store.path))
         self.store = ParamStore(params_file)
         stored = self.store.load()  # ParamFileError: a one-line message naming the file and line
         cfg = self.cfg
@@ -134,6 +144,8 @@ class Emulator:
             )
         except Exception:
             self.sim.close()
+            if self.csv is not None:
+                self.csv.close()
             raise
         self.vehicle.load_source = self.sim.scheduler.busy_fraction
         self._log_reported: set[str] = set()
@@ -261,7 +273,7 @@ class Emulator:
         self.sim.close()
         if self.csv:
             self.csv.close()
-        if self.store.values and self.store.error is not None:  # a retry of a save that failed
+        if self.store.error is not None:  # a retry of a save that failed (a reset's empty file too)
             self.store.save()
 
     def __enter__(self) -> "Emulator":

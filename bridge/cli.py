@@ -305,6 +305,12 @@ class ConsoleFeed:
 def cmd_run(args) -> int:
     import contextlib
 
+    if args.signing_passphrase is not None:
+        try:
+            args.signing_passphrase.encode("utf-8")
+        except UnicodeEncodeError:
+            raise UsageError("--signing-passphrase: not valid UTF-8 text; expected the passphrase as text "
+                             "(its SHA-256 is the key)") from None
     if (args.json or args.plot) and not args.mission:
         raise UsageError(f"{'--json' if args.json else '--plot'} reports on a mission: give --mission FILE too")
     if args.plot:
@@ -389,11 +395,11 @@ def cmd_params(args) -> int:
         return 0
     if not args.file:
         raise UsageError(f"params {args.action}: give the FILE to {'write' if args.action == 'export' else 'read'}")
-    if args.params == "none":  # `run --params none` keeps no file; here there must be one
+    if args.params == "none" and not (args.action == "export" and args.all):  # `run --params none`: no file
         raise UsageError(f"params {args.action}: --params none names no parameter file; give the vehicle's "
                          "(default ./auvemu.parm)")
     try:
-        store = paramfile.ParamStore(args.params)
+        store = paramfile.ParamStore(None if args.params == "none" else args.params)
         stored = store.load()
         if args.action == "export":
             values = Params(values=stored).as_dict() if args.all else stored

@@ -510,6 +510,10 @@ def _check_items(data: Any, source: str) -> list[tuple[str, dict]]:
             if missing:
                 raise ConfigError(f"{source}: {path}.waypoint.{missing[0]}: missing; a waypoint needs both "
                                   f"{pair[0]} and {pair[1]}")
+            if geo and round(values["lat_deg"] * 1e7) == 0 and round(values["lon_deg"] * 1e7) == 0:
+                raise ConfigError(f"{source}: {path}.waypoint: latitude {values['lat_deg']:g}, longitude "
+                                  f"{values['lon_deg']:g} is 0, 0 to MAVLink's 1e-7°, which means no position; "
+                                  "expected the waypoint's position")
         items.append((kind, values))
     return items
 

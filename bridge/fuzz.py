@@ -1789,6 +1789,7 @@ class FileHarness:
 
     def _check_loaded(self, kind: str, path: Path, result, data: bytes) -> None:
         from autopilot import control
+        from bridge import config as cfgmod
         from bridge import paramfile
 
         try:
@@ -1803,8 +1804,14 @@ class FileHarness:
                 self._round_trip(cfg.mission, (cfg.home_lat_deg, cfg.home_lon_deg), kind, data)
                 if self.simulate_every and self.loaded % self.simulate_every == 0:
                     from bridge.canbus import BusSpec
+                    from bridge.config import check_reach
                     from bridge.sim import Simulation
 
+                    try:
+                        check_reach(cfg)  # a mission planned about another home loads, but does not run
+                    except cfgmod.ConfigError as e:
+                        self._check_message(kind, path, str(e), data)
+                        return
                     with Simulation(cfg, record=False, bus=BusSpec("loopback")) as sim:
                         sim.scheduler.run(ticks=5)
             elif kind in ("parm", "params"):

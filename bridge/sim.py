@@ -198,7 +198,7 @@ class Simulation:
         self.bus_spec = bus or cfg.bus
         if can_log and self.bus_spec.in_memory:  # refused before the log file is created
             raise BusSpecError("--can-log needs a CAN bus; the memory bus has no frames")
-        self.frame_log = FrameLog(can_log) if can_log else None
+        self.frame_log = None
         self._ports: list = []
         ap_id = int(self.params["CAN_NODE_ID"])
         if self.bus_spec.in_memory:
@@ -214,8 +214,18 @@ class Simulation:
                 self.can_channel = self.bus_spec.channel or private_channel()
                 ch_name = self.can_channel
             ch = self.can_channel
-            fw_port = CanPort(open_bus(self.bus_spec, ch), ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch_name)
-            board_port = CanPort(open_bus(self.bus_spec, ch), None, BOARD_RX, channel=ch_name)
+            # the buses first, the frame log last: a bus that cannot be opened leaves an old log whole
+            buses = []
+            try:
+                buses.append(open_bus(self.bus_spec, ch))
+                buses.append(open_bus(self.bus_spec, ch))
+                self.frame_log = FrameLog(can_log) if can_log else None
+            except Exception:
+                for b in buses:
+                    b.shutdown()
+                raise
+            fw_port = CanPort(buses[0], ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch_name)
+            board_port = CanPort(buses[1], None, BOARD_RX, channel=ch_name)
             # each side listens to its peers only: the firmware to its three nodes, the board to the autopilot
             fw_port.known_sources = frozenset(int(self.params[k]) for k in ("CAN_SERVO_ID", "CAN_ESC_ID", "CAN_NAV_ID"))
             board_port.known_sources = frozenset((ap_id,))

@@ -28,7 +28,7 @@ from autopilot.messages import MODE_INITIALIZATION, ArrayCommand, GlobalNavigati
 from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
 from bridge.canbus import BusSpec, BusSpecError, FrameLog, open_bus
-from bridge.config import SimConfig
+from bridge.config import SimConfig, check_reach
 from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.metrics import leg_metrics, rudder_before
 from bridge.report import leg_json
@@ -37,11 +37,11 @@ from bridge.sim import BOARD_RX, FIRMWARE_RX, LOG_COLUMNS, PlantBoard, Recorder,
 STARTUP_WAIT_S = 30.0
 
 
-def _port(spec: BusSpec, node_id, accept, rate_hz: int, frame_log: FrameLog | None) -> CanPort:
+def _port(spec: BusSpec, node_id, accept, rate_hz: int) -> CanPort:
     if spec.in_memory:
         raise BusSpecError("the memory bus cannot join two processes; use --can virtual:NAME only within one "
                            "process, remote:ws://HOST:PORT/ (python-can-remote), socketcan:IFACE or slcan:PORT")
-    port = CanPort(open_bus(spec), node_id, accept, log=frame_log, channel=spec.channel)
+    port = CanPort(open_bus(spec), node_id, accept, channel=spec.channel)
     port.frame_cap = max(64, int(2 * LINE_RATE_FRAMES_PER_S / rate_hz))
     return port
 
@@ -51,11 +51,17 @@ class _Process:
 
     def __init__(self, cfg: SimConfig, spec: BusSpec, node_id: int | None, accept, *, lockstep: bool,
                  can_log: str | None, startup_wait_s: float) -> None:
+        check_reach(cfg)  # ConfigError, before anything opens: a waypoint thousands of km from home
         self.cfg = cfg
         self.params = Params(values=cfg.params)
         self.rate_hz = int(self.params["LOOP_RATE_HZ"])
-        self.frame_log = FrameLog(can_log) if can_log else None
-        self.port = _port(spec, node_id, accept, self.rate_hz, self.frame_log)
+        self.port = _port(spec, node_id, accept, self.rate_hz)  # the bus first: a failure leaves an old log whole
+        try:
+            self.frame_log = FrameLog(can_log) if can_log else None
+        except Exception:
+            self.port.close()
+            raise
+        self.port.set_log(self.frame_log)
         self.lockstep = lockstep
         self.startup_wait_s = startup_wait_s
         self.scheduler: Scheduler

@@ -437,3 +437,41 @@ def test_a_wpl_mission_planned_about_another_home_is_refused_not_run_for_an_hour
     report = json.loads(auvemu("mission", wpl, "--config", home, "--json").stdout)
     (w,) = report["waypoints"]
     assert w["reached"] and w["north_m"] == pytest.approx(100.0, abs=0.01)
+
+
+@pytest.mark.parametrize("command", [["mission", MISSIONS / "paper_step.yaml"],
+                                     ["plant", "--lockstep", "--duration", "1"]])
+def test_a_bus_that_cannot_be_opened_leaves_an_old_frame_log_whole(tmp_path, command):
+    """The bus opens first, the frame log after: this machine has no CAN in its kernel, so
+    socketcan fails, and the old log must still be there (it was truncated first)."""
+    log = tmp_path / "old.asc"
+    log.write_text("old frames\n")
+    r = auvemu(*command, "--can", "socketcan:vcan77", "--can-log", log, check=False)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cannot open the bus" in r.stderr
+    assert log.read_text() == "old frames\n"
+
+
+def test_a_stored_mission_planned_about_another_home_does_not_stop_the_start(tmp_path):
+    """Regression: a far waypoint uploaded before the reach check existed was stored, and every
+    later start was refused. The vehicle now starts without it, says so, and keeps the file."""
+    src, store = tmp_path / "far.yaml", tmp_path / "store.plan"
+    src.write_text("name: far\nhome: {lat_deg: 10, lon_deg: 20}\nitems:\n  - waypoint: {north_m: 100, east_m: 0}\n")
+    auvemu("mission", "convert", src, store)
+    before = store.read_bytes()
+    r = auvemu("run", "--lockstep", "--duration", "2", "--params", "none", "--mission-store", store,
+               "--mavlink", "udpout:127.0.0.1:9")
+    assert "auvemu: stopped at 2.0 s" in r.stdout
+    assert f"auvemu: warning: {store}: the stored mission is not loaded: waypoint 10.0009, 20 is 13,006 km" in r.stderr
+    assert store.read_bytes() == before
+
+
+def test_a_passphrase_that_is_not_utf8_is_a_usage_error():
+    r = auvemu("run", "--lockstep", "--duration", "1", "--params", "none", "--signing-passphrase", "\udcff",
+               check=False)
+    assert r.returncode == 2 and r.stderr.startswith("auvemu: error: --signing-passphrase: not valid UTF-8")
+
+
+def test_params_export_all_needs_no_parameter_file(tmp_path):
+    out = tmp_path / "all.parm"
+    auvemu("params", "export", out, "--all", "--params", "none")
+    assert "HSM_BETA" in out.read_text() and not (tmp_path / "none").exists()

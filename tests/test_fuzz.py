@@ -308,6 +308,21 @@ def test_file_campaign_finds_nothing():
     assert r.counters["loaded"] > 0 and r.counters["refused"] > 0
 
 
+def test_a_mission_planned_about_another_home_is_a_refusal_not_a_finding(tmp_path):
+    """Regression: the file campaign (2000 inputs, seed 3) reported a mission whose latitude/
+    longitude waypoint is 10 877 km from home as "an exception in using a file that loaded": it
+    loads (it can be converted) but Simulation refuses to run it, with a one-line ConfigError."""
+    h = fuzz.FileHarness(0, simulate_every=1)
+    try:
+        data = b"items:\n  - waypoint: {lat_deg: 10, lon_deg: 10}\n"
+        h.one("mission_yaml", data)
+        h.fill()
+        assert h.report.ok, ok(h.report)
+        assert h.report.exceptions == 0 and h.report.violations == 0
+    finally:
+        h.close()
+
+
 def test_fuzz_main_prints_a_json_summary(capsys):
     assert fuzz.main(["--target", "mavlink", "--inputs", "400", "--seed", "3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

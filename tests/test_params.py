@@ -389,3 +389,26 @@ def test_params_built_with_other_values_in_effect():
 def test_hsm_pole_is_documented_as_the_double_pole_the_surface_gives():
     doc = Params().definition("HSM_POLE").doc
     assert "double pole" in doc and "triple" not in doc
+
+
+def test_a_reset_whose_save_failed_is_saved_at_close(tmp_path):
+    """Regression: the retry at close needed stored values, and a reset leaves none, so a reset
+    whose save failed left the old file to load again at the next start."""
+    import shutil
+
+    d = tmp_path / "store"
+    d.mkdir()
+    store = d / "p.parm"
+    store.write_text("HSM_BETA 1.5\n")
+    emu = Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store)
+    try:
+        emu.step(0.1)
+        c = MavClient(emu)
+        shutil.rmtree(d)  # the save cannot happen now
+        assert c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 2).result == M.MAV_RESULT_FAILED
+        assert emu.params["HSM_BETA"] == 1.0  # reset in memory
+        d.mkdir()  # ... and can by the time the vehicle stops
+        c.close()
+    finally:
+        emu.close()
+    assert paramfile.read(store) == {}

@@ -115,3 +115,9 @@ def test_the_readme_mission_example_loads_as_written(tmp_path):
     f.write_text(block)
     cfg = config.load(mission=f)
     assert cfg.name == "survey" and cfg.params["GUID_CRAB"] == 1 and len(cfg.mission.items) == 5
+
+
+@pytest.mark.parametrize("lat, lon", [(0, 0), (4e-8, -4e-8)])
+def test_a_yaml_waypoint_at_0_0_is_refused_as_ground_station_files_refuse_it(tmp_yaml, lat, lon):
+    p = tmp_yaml(f"items:\n  - waypoint: {{lat_deg: {lat}, lon_deg: {lon}}}\n")
+    assert "items[0].waypoint: latitude" in load_error(p) and "which means no position" in load_error(p)

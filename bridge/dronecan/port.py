@@ -156,6 +156,12 @@ class CanPort:
         self.gate_misses = 0
         self._pending: list[Received] = []
 
+    def set_log(self, log: Callable[[can.Message], None] | None) -> None:
+        """Log every frame from now on (sent ones, and received ones if the port logs those):
+        a process opens its bus first and its frame log after, so a bus that fails leaves an
+        old log whole."""
+        self._log = log
+
     def send(self, message, source_node_id: int | None = None) -> None:
         src = self.node_id if source_node_id is None else source_node_id
         codec = BY_TYPE[type(message)]
