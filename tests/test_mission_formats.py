@@ -70,6 +70,16 @@ def lands_on_null_island(mission: Mission, home: tuple[float, float]) -> bool:
                for i in mission.items)
 
 
+def render_or_refused(mission: Mission, kind: str, home: tuple[float, float]) -> str | None:
+    """The mission as a ground-station file, or None when one of its north/east waypoints lands on
+    0, 0 from this home, which must then be refused (checked here)."""
+    if lands_on_null_island(mission, home):
+        with pytest.raises(MF.MissionFileError, match=r"from home .* is latitude .*\(and not 0, 0\)"):
+            MF.render(mission, kind, home)
+        return None
+    return MF.render(mission, kind, home)
+
+
 def assert_same_after_conversion(back: Mission, mission: Mission, home: tuple[float, float] = HOME) -> None:
     """`back` is `mission` item for item, exactly, except north/east waypoints: the ground-station
     formats hold those as latitude/longitude about home (MF.geodetic), so they come back as
@@ -99,11 +109,10 @@ def test_yaml_plan_yaml_round_trip(tmp_path_factory, mission, home):
     y.write_text(MF.render(mission, "yaml", home))
     first, yaml_home = MF.read_mission(y)
     assert canonical(first) == canonical(mission) and yaml_home == home  # YAML keeps north/east as they are
-    if lands_on_null_island(first, home):
-        with pytest.raises(MF.MissionFileError, match=r"latitude 0\.0, longitude [^:]*: .*\(and not 0, 0\)"):
-            MF.render(first, "plan", home)
+    text = render_or_refused(first, "plan", home)
+    if text is None:
         return
-    p.write_text(MF.render(first, "plan", home))
+    p.write_text(text)
     back, plan_home = MF.read_mission(p)
     assert plan_home == home
     assert_same_after_conversion(back, mission, home)
@@ -120,11 +129,10 @@ def test_yaml_wpl_yaml_round_trip(tmp_path_factory, mission, home):
     y, w, y2 = d / "a.yaml", d / "a.waypoints", d / "b.yaml"
     y.write_text(MF.render(mission, "yaml", home))
     first, _ = MF.read_mission(y)
-    if lands_on_null_island(first, home):
-        with pytest.raises(MF.MissionFileError, match=r"\(and not 0, 0\)"):
-            MF.render(first, "wpl", home)
+    text = render_or_refused(first, "wpl", home)
+    if text is None:
         return
-    w.write_text(MF.render(first, "wpl", home))
+    w.write_text(text)
     back, wpl_home = MF.read_mission(w)
     assert wpl_home is None
     assert_same_after_conversion(back, mission, home)
