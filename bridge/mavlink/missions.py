@@ -123,32 +123,30 @@ class MissionService:
         msg = M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
         self.v.send(ch, msg, struct.pack("<I", self.mission.mission_id if mission_type == MISSION else 0))
 
-    def current_message(self) -> tuple:
-        """MISSION_CURRENT and its mission_id, fence_id, rally_points_id extension."""
+    def current_fields(self) -> tuple[int, int, int, int, int]:
+        """MISSION_CURRENT's seq, total, mission_state, mission_mode and mission_id, as they are now
+        (cheap: compared every tick, the message built only when they change or at 1 Hz)."""
         ex = self.fw.mission_executor
         if ex is None:
-            msg = M.MAVLink_mission_current_message(0, 0, M.MISSION_STATE_NO_MISSION, 0)
+            return 0, 0, M.MISSION_STATE_NO_MISSION, 0, self.mission.mission_id
+        total = len(ex.mission.items)
+        auto = self.fw.mode.name == "AUTO"
+        if ex.finished:
+            state = M.MISSION_STATE_COMPLETE
+        elif auto:
+            state = M.MISSION_STATE_ACTIVE
         else:
-            total = len(ex.mission.items)
-            if ex.finished:
-                state = M.MISSION_STATE_COMPLETE
-            elif self.fw.mode.name == "AUTO":
-                state = M.MISSION_STATE_ACTIVE
-            else:
-                state = M.MISSION_STATE_PAUSED if ex.started_s else M.MISSION_STATE_NOT_STARTED
-            in_mission = 1 if self.fw.mode.name == "AUTO" else 2
-            msg = M.MAVLink_mission_current_message(min(ex.index, max(0, total - 1)), total, state, in_mission)
-        return msg, struct.pack("<III", self.mission.mission_id, 0, 0)
+            state = M.MISSION_STATE_PAUSED if ex.started_s else M.MISSION_STATE_NOT_STARTED
+        return min(ex.index, max(0, total - 1)), total, state, 1 if auto else 2, ex.mission.mission_id
 
-    @staticmethod
-    def _fields(current: tuple) -> tuple:
-        msg, extension = current
-        return msg.seq, msg.total, msg.mission_state, msg.mission_mode, extension
+    def current_message(self, fields: tuple | None = None) -> tuple:
+        """MISSION_CURRENT and its mission_id, fence_id, rally_points_id extension."""
+        seq, total, state, mode, mission_id = self.current_fields() if fields is None else fields
+        return M.MAVLink_mission_current_message(seq, total, state, mode), struct.pack("<III", mission_id, 0, 0)
 
-    def broadcast_current(self) -> None:
-        current = self.current_message()
-        self._last_current = self._fields(current)
-        self.v.broadcast(*current)
+    def broadcast_current(self, fields: tuple | None = None) -> None:
+        self._last_current = self.current_fields() if fields is None else fields
+        self.v.broadcast(*self.current_message(self._last_current))
 
     # ---- upload -----------------------------------------------------------------------------
     def _request(self, up: Upload) -> None:
@@ -201,8 +199,9 @@ class MissionService:
             else:
                 self._request(up)
             return
+        raw = raw_from_message(msg)
         try:
-            item = from_item(raw_from_message(msg), float32=True)  # params were float32 on the wire
+            item = from_item(raw, float32=True)  # params were float32 on the wire
         except ItemError as e:
             self._abort(up, e.result, f"item {msg.seq}: {e}")
             return
@@ -211,7 +210,7 @@ class MissionService:
             self._abort(up, M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: waypoint {far}")
             return
         up.items.append(item)
-        up.raws.append(raw_from_message(msg))
+        up.raws.append(raw)
         up.retries = 0
         if len(up.items) == up.count:
             self.upload = None
@@ -247,8 +246,9 @@ class MissionService:
         if ex is not None:
             while ex.reached:
                 self.v.broadcast(M.MAVLink_mission_item_reached_message(ex.reached.pop(0)))
-        if self._fields(self.current_message()) != self._last_current:
-            self.broadcast_current()
+        fields = self.current_fields()
+        if fields != self._last_current:
+            self.broadcast_current(fields)
 
     # ---- download and the rest ----------------------------------------------------------------
     def _on_request_list(self, ch: Channel, msg, now_s: float) -> None:
