@@ -67,13 +67,12 @@ class Emulator:
             stored_mission = self.mission_store.load()  # MissionFileError: one line naming the file
             if stored_mission is not None:
                 from autopilot.geo import LocalFrame
-                from bridge.missionfile import reach_problem
+                from bridge.missionfile import first_out_of_reach
                 from bridge.paramfile import warn_stderr
 
-                frame = LocalFrame(self.cfg.home_lat_deg, self.cfg.home_lon_deg)
-                far = next((w for w in map(lambda i: reach_problem(i, frame), stored_mission.items) if w), None)
+                far = first_out_of_reach(stored_mission, LocalFrame(self.cfg.home_lat_deg, self.cfg.home_lon_deg))
                 if far:  # uploaded about another home: start without it, and keep the file as it is
-                    warn_stderr(f"{self.mission_store.path}: the stored mission is not loaded: waypoint {far}; "
+                    warn_stderr(f"{self.mission_store.path}: the stored mission is not loaded: waypoint {far[1]}; "
                                 "the file is kept (--mission-store none starts without it)")
                 else:
                     self.cfg = replace(self.cfg, mission=stored_mission, items_source=str(self.mission_store.path))

@@ -26,19 +26,19 @@ class UsageError(Exception):
     pass
 
 
-# options that must be finite and positive: (attribute, flag, what it is)
-POSITIVE_OPTIONS = (("speedup", "--speedup", "times real time"), ("duration", "--duration", "simulated seconds"),
-                    ("wait", "--wait", "seconds"), ("realtime", "--realtime", "seconds (0 skips the run)"),
-                    ("repeats", "--repeats", "runs per figure"))
+# options that must be finite and positive (or, zero_ok, not negative): (attribute, flag, what it is, zero_ok)
+POSITIVE_OPTIONS = (("speedup", "--speedup", "times real time", False),
+                    ("duration", "--duration", "simulated seconds", False), ("wait", "--wait", "seconds", False),
+                    ("realtime", "--realtime", "seconds (0 skips the run)", True),
+                    ("repeats", "--repeats", "runs per figure", False))
 
 
 def check_options(args) -> None:
     """The numeric options argparse cannot judge: NaN, infinities, zero and negative values."""
-    for attr, flag, what in POSITIVE_OPTIONS:
+    for attr, flag, what, zero_ok in POSITIVE_OPTIONS:
         x = getattr(args, attr, None)
         if x is None:
             continue
-        zero_ok = attr == "realtime"
         if not (math.isfinite(x) and (x >= 0 if zero_ok else x > 0)):
             raise UsageError(f"{flag} {x:g}: expected a finite number {'≥' if zero_ok else '>'} 0 of {what}")
 

@@ -736,13 +736,11 @@ def check_reach(cfg: "SimConfig") -> None:
     configuration's) would otherwise send the vehicle thousands of kilometres and never finish.
     (Converting such a file is fine: only running it is refused.)"""
     from autopilot.geo import LocalFrame
-    from bridge.missionfile import reach_problem
+    from bridge.missionfile import first_out_of_reach
 
-    frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
-    for i, item in enumerate(cfg.mission.items):
-        why = reach_problem(item, frame)
-        if why:
-            raise ConfigError(f"{cfg.items_source}: items[{i}].waypoint: {why} (set home: to the mission's area)")
+    far = first_out_of_reach(cfg.mission, LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg))
+    if far:
+        raise ConfigError(f"{cfg.items_source}: items[{far[0]}].waypoint: {far[1]} (set home: to the mission's area)")
 
 
 def _bus_spec(bus: dict, layers_meta) -> BusSpec:

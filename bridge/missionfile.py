@@ -70,6 +70,15 @@ def reach_problem(item: MissionItem, frame: LocalFrame) -> str | None:
         return None
     return (f"{item.lat_deg:g}, {item.lon_deg:g} is {far / 1000:,.0f} km from home "
             f"{frame.home_lat_deg:g}, {frame.home_lon_deg:g}; expected within {LOCAL_MAX_M / 1000:g} km")
+
+
+def first_out_of_reach(mission: Mission, frame: LocalFrame) -> tuple[int, str] | None:
+    """The index of the mission's first waypoint out of reach of this home, and why; or None."""
+    for i, item in enumerate(mission.items):
+        why = reach_problem(item, frame)
+        if why:
+            return i, why
+    return None
 COMMAND_NAMES = {CMD_NAV_WAYPOINT: "NAV_WAYPOINT", CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME", CMD_NAV_DELAY: "NAV_DELAY",
                  CMD_CONDITION_YAW: "CONDITION_YAW", CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
 

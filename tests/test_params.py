@@ -4,6 +4,7 @@ in effect, node IDs are unique, and refusals do not flood the link. Simulated ti
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import subprocess
 import sys
@@ -17,6 +18,18 @@ from bridge.mavlink.dialect import mavlink as M
 from bridge.sim import design_check
 from bridge.testing import MavClient
 from conftest import ROOT
+
+
+@contextlib.contextmanager
+def stored_vehicle(store):
+    """A vehicle keeping its parameters in `store`, past its first tick, and a client for it."""
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        emu.step(0.1)
+        c = MavClient(emu)
+        try:
+            yield emu, c
+        finally:
+            c.close()
 
 
 def i2f(x: int) -> float:
@@ -62,25 +75,20 @@ def test_params_import_keeps_read_only_values_and_says_so(tmp_path):
 
 def test_preflight_storage_load_keeps_read_only_values_and_says_so(tmp_path):
     store = tmp_path / "p.parm"
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
-        emu.step(0.1)
+    with stored_vehicle(store) as (emu, c):
         store.write_text("SYS_PARAM_VER 7\nHSM_BETA 1.5\n")
-        c = MavClient(emu)
         c.mark()
         assert c.command(M.MAV_CMD_PREFLIGHT_STORAGE, 0).result == M.MAV_RESULT_ACCEPTED
         c.step(0.1)
         assert emu.params["SYS_PARAM_VER"] == 1 and emu.params["HSM_BETA"] == 1.5
         assert any("SYS_PARAM_VER is read-only: it stays 1, not 7" in t for t in c.texts())
-        c.close()
 
 
 # ---- 2. SET_MESSAGE_INTERVAL writes its parameter as PARAM_SET does --------------------------------
 
 def test_set_message_interval_broadcasts_param_value_and_persists(tmp_path):
     store = tmp_path / "p.parm"
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
-        emu.step(0.1)
-        c = MavClient(emu)
+    with stored_vehicle(store) as (emu, c):
         c.mark()
         ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
         assert ack.result == M.MAV_RESULT_ACCEPTED
@@ -91,7 +99,6 @@ def test_set_message_interval_broadcasts_param_value_and_persists(tmp_path):
         c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)  # no change
         c.step(0.1)
         assert param_values(c, "SR_VFR_HUD") == []
-        c.close()
     assert paramfile.read(store)["SR_VFR_HUD"] == 10.0
     with Emulator(mavlink=[], params_file=store) as emu:
         assert emu.params["SR_VFR_HUD"] == 10.0  # survived the restart
@@ -326,9 +333,7 @@ def test_set_message_interval_saves_only_a_change_and_says_a_failed_save_at_most
     """Regression: every SET_MESSAGE_INTERVAL saved (fsync) the file, changed or not, and with a
     file that cannot be written each one sent a "Parameter file not saved" STATUSTEXT."""
     store = tmp_path / "no_such_dir" / "p.parm"  # cannot be written
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
-        emu.step(0.1)
-        c = MavClient(emu)
+    with stored_vehicle(store) as (emu, c):
         c.mark()
         for us in (500_000, 250_000, 200_000, 125_000, 100_000):
             ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, us)
@@ -342,14 +347,11 @@ def test_set_message_interval_saves_only_a_change_and_says_a_failed_save_at_most
             c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
         c.step(0.1)
         assert [t for t in c.texts() if "not saved" in t] == []
-        c.close()
 
 
 def test_set_message_interval_at_the_rate_it_has_leaves_the_file_alone(tmp_path):
     store = tmp_path / "p.parm"
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
-        emu.step(0.1)
-        c = MavClient(emu)
+    with stored_vehicle(store) as (emu, c):
         c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
         saved = store.stat()
         c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 100_000)
@@ -358,7 +360,6 @@ def test_set_message_interval_at_the_rate_it_has_leaves_the_file_alone(tmp_path)
         after = store.stat()
         assert (after.st_ino, after.st_mtime_ns) == (saved.st_ino, saved.st_mtime_ns)  # not rewritten
         assert paramfile.read(store) == {"SR_VFR_HUD": 10.0}
-        c.close()
 
 
 def test_param_set_of_the_value_in_effect_pins_it_in_the_file(tmp_path):
@@ -366,13 +367,10 @@ def test_param_set_of_the_value_in_effect_pins_it_in_the_file(tmp_path):
     change of the configuration does not move it (SET_MESSAGE_INTERVAL, repeated at every connect,
     stores only changes: the test above)."""
     store = tmp_path / "p.parm"
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
-        emu.step(0.1)
-        c = MavClient(emu)
+    with stored_vehicle(store) as (emu, c):
         c.mav.param_set_send(1, 1, b"HSM_BETA", float(emu.params["HSM_BETA"]), M.MAV_PARAM_TYPE_REAL32)
         c.step(0.1)
         assert paramfile.read(store) == {"HSM_BETA": emu.params["HSM_BETA"]}
-        c.close()
 
 
 # ---- 9. trial sets and documentation ---------------------------------------------------------------

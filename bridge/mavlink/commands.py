@@ -284,9 +284,8 @@ class CommandService:
             return Outcome(ACCEPTED)
         # reset: to what the vehicle starts with when no file is stored, the configuration's values
         # (they design, but must fit the rudder full scale in effect until a reboot)
-        start = {**{d.name: d.default for d in params.table}, **self.v.start_values}
-        try:
-            params.update(start, allow_readonly=True)
+        try:  # start_values hold every parameter (the configuration's full set)
+            params.update(self.v.start_values, allow_readonly=True)
         except ParamError as e:
             return Outcome(FAILED, f"reset refused: {e}")
         store.forget()
