@@ -32,6 +32,20 @@ def _median_us(fn, repeats: int) -> float:
     return statistics.median(samples) * 1e6
 
 
+def _per_tick(encode, decode, tick_messages, node_status, repeats: int) -> tuple[float, float]:
+    """Median µs to encode and to decode one tick's messages (NodeStatus at its share), the same
+    way for both codecs."""
+    # two ticks' worth, decoded in turn: our receiver drops the same transfer twice in a row as a
+    # duplicate before decoding it (as it must), and would time nothing
+    tick_frames = [encode(tick_messages(0)), encode(tick_messages(1))]
+    status_frames = [encode(node_status(0)), encode(node_status(1))]
+    enc = _median_us(lambda i: encode(tick_messages(i)), repeats)
+    enc += _NODE_STATUS_SHARE * _median_us(lambda i: encode(node_status(i)), repeats)
+    dec = _median_us(lambda i: decode(tick_frames[i % 2]), repeats)
+    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames[i % 2]), repeats)
+    return enc, dec
+
+
 def _ours(repeats: int) -> tuple[float, float]:
     def tick_messages(i):
         x = i * 1e-3
@@ -70,15 +84,7 @@ def _ours(repeats: int) -> tuple[float, float]:
                 raise RuntimeError("the benchmark's transfer was not delivered")
             D.decode_message(t.dtid, t.payload)
 
-    # two ticks' worth, decoded in turn: the same transfer twice in a row would be a duplicate,
-    # which the receiver drops before decoding (as it must), and the benchmark would time nothing
-    tick_frames = [encode(tick_messages(0)), encode(tick_messages(1))]
-    status_frames = [encode(node_status(0)), encode(node_status(1))]
-    enc = _median_us(lambda i: encode(tick_messages(i)), repeats)
-    enc += _NODE_STATUS_SHARE * _median_us(lambda i: encode(node_status(i)), repeats)
-    dec = _median_us(lambda i: decode(tick_frames[i % 2]), repeats)
-    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames[i % 2]), repeats)
-    return enc, dec
+    return _per_tick(encode, decode, tick_messages, node_status, repeats)
 
 
 def _pydronecan(repeats: int) -> tuple[float, float] | None:
@@ -124,15 +130,7 @@ def _pydronecan(repeats: int) -> tuple[float, float] | None:
         for frames in transfers:
             Transfer().from_frames([Frame(f.message_id, f.bytes) for f in frames])
 
-    # two ticks' worth, decoded in turn: the same transfer twice in a row would be a duplicate,
-    # which the receiver drops before decoding (as it must), and the benchmark would time nothing
-    tick_frames = [encode(tick_messages(0)), encode(tick_messages(1))]
-    status_frames = [encode(node_status(0)), encode(node_status(1))]
-    enc = _median_us(lambda i: encode(tick_messages(i)), repeats)
-    enc += _NODE_STATUS_SHARE * _median_us(lambda i: encode(node_status(i)), repeats)
-    dec = _median_us(lambda i: decode(tick_frames[i % 2]), repeats)
-    dec += _NODE_STATUS_SHARE * _median_us(lambda i: decode(status_frames[i % 2]), repeats)
-    return enc, dec
+    return _per_tick(encode, decode, tick_messages, node_status, repeats)
 
 
 def measure_codec(repeats: int = 2000) -> dict:
