@@ -8,6 +8,7 @@ AUVEMU_DEBUG=1 to get a traceback for an unexpected failure, which is always a b
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -252,6 +253,37 @@ def _clock(args):
     return LockstepClock() if args.lockstep else WallClock(args.speedup)
 
 
+PRIORITY_HELP = ("a paced run's loop under SCHED_FIFO N (Linux, 1-99; needs root, CAP_SYS_NICE or `ulimit -r N`), "
+                 "so that other processes cannot delay its ticks; refused with --lockstep (default: normal priority)")
+
+
+def _priority(args):
+    """--realtime-priority N, checked before anything opens: the run's RealtimePriority."""
+    from bridge.harness.priority import RealtimePriority
+
+    n = getattr(args, "realtime_priority", None)
+    if n is not None and getattr(args, "lockstep", False):
+        raise UsageError(f"--realtime-priority {n} --lockstep: a lockstep run never waits, so under SCHED_FIFO it "
+                         "would hold a core; real-time priority is for paced runs (--speedup X)")
+    try:
+        return RealtimePriority(n)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
+@contextlib.contextmanager
+def _prioritised(prio, quiet: bool = False):
+    """`prio` for the block, saying what came of it: a refusal always (one line on stderr), a grant
+    unless quiet."""
+    with prio:
+        if prio.priority is not None:
+            if not prio.granted:
+                print(f"auvemu: --realtime-priority {prio.priority}: {prio.reason}", file=sys.stderr, flush=True)
+            elif not quiet:
+                print(f"auvemu: loop under {prio.describe()}", flush=True)
+        yield prio
+
+
 def _split_config(args):
     from bridge.files import config
 
@@ -270,6 +302,7 @@ def _duration(args, cfg) -> float:
 
 
 def _run_split(cls, args, peer: str):
+    prio = _priority(args)
     cfg = _split_config(args)
     bus = _bus(args) or cfg.bus
     if args.lockstep and not bus.in_memory and not bus.split_lockstep:
@@ -279,7 +312,8 @@ def _run_split(cls, args, peer: str):
     proc = cls(cfg, bus, lockstep=args.lockstep, clock=_clock(args), can_log=args.can_log,
                startup_wait_s=args.wait)
     try:
-        proc.run(_duration(args, cfg))
+        with _prioritised(prio, quiet=True):
+            proc.run(_duration(args, cfg))
     except TimeoutError as e:
         raise UsageError(f"lockstep: {e}; is `auvemu {peer} --lockstep` running on the same bus?") from None
     return proc
@@ -421,8 +455,6 @@ class ConsoleFeed:
 
 
 def cmd_run(args) -> int:
-    import contextlib
-
     if args.signing_passphrase is not None:
         try:
             args.signing_passphrase.encode("utf-8")
@@ -459,6 +491,7 @@ def _run_vehicle(args, real_stdout) -> int:
     for url in args.mavlink or ["default"]:
         endpoints.extend(DEFAULT_ENDPOINTS if url == "default" else [url])
     overrides = _overrides(args)
+    prio = _priority(args)
     from bridge.files.params import checked_suffix
 
     try:
@@ -494,7 +527,7 @@ def _run_vehicle(args, real_stdout) -> int:
         for line in banner_lines(emu, args.mission):
             print(f"auvemu: {line}", flush=True)
     try:
-        with bar:
+        with bar, _prioritised(prio, quiet=args.quiet):
             emu.run(args.duration, progress=bar if bar.active else None)
     finally:
         emu.close()
@@ -575,6 +608,7 @@ def _run_fleet(args, real_stdout) -> int:
     if args.vehicles is not None and args.fleet is not None:
         raise UsageError(f"--vehicles {args.vehicles} --fleet {args.fleet}: give one (a fleet file lists its "
                          "vehicles; --vehicles N copies the configuration N times)")
+    prio = _priority(args)
     fleet_file = _fleet_path(args.fleet) if args.fleet is not None else None
     mission = None
     if args.mission:
@@ -631,7 +665,8 @@ def _run_fleet(args, real_stdout) -> int:
               f"{', '.join(s.address for s in fleet.shared) or 'none'}; "
               f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
     try:
-        fleet.run(args.duration)
+        with _prioritised(prio, quiet=args.quiet):
+            fleet.run(args.duration)
     finally:
         fleet.close()
     if not args.quiet:
@@ -729,13 +764,14 @@ def cmd_bench(args) -> int:
     from bridge.tools import progress
     from bridge.tools.bench import REPORT_REALTIME_S, run_bench
 
+    _priority(args)  # checked before the first figure
     realtime_s = args.realtime
     if realtime_s is None and args.report and not args.quick:
         realtime_s = REPORT_REALTIME_S  # the report shows the worst tick over ten minutes
     with progress.Bar("bench", unit=" figures", quiet=args.quiet) as bar:
         hook = (lambda i, n, name: bar.set(i, total=n, desc=f"bench: {name}")) if bar.active else None
         result = run_bench(quick=args.quick, repeats=args.repeats, realtime_s=realtime_s,
-                           log_download_mb=args.log_download, progress=hook)
+                           log_download_mb=args.log_download, progress=hook, priority=args.realtime_priority)
     print(json.dumps(result, indent=None if args.compact else 2))
     if args.report:
         from bridge.tools.bench import write_report
@@ -907,6 +943,7 @@ def build_parser() -> argparse.ArgumentParser:
         pace.add_argument("--speedup", type=float, default=1.0, metavar="X",
                           help="wall-clock pacing, X times real time (default %(default)g)")
         sp.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the mission's)")
+        sp.add_argument("--realtime-priority", type=int, metavar="N", help=PRIORITY_HELP)
         sp.add_argument("--wait", type=float, default=30.0, metavar="S",
                         help="lockstep: how long to wait for the other process at start (default %(default)g s)")
         sp.add_argument("--json", action="store_true", help="the report as one JSON line (default: indented)")
@@ -936,6 +973,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.5 with --quick; 0 skips)")
     b.add_argument("--report", metavar="DIR", help="also write bench.json and bench.png (needs matplotlib) in DIR "
                                                    "(default: none)")
+    b.add_argument("--realtime-priority", type=int, metavar="N",
+                   help="the real-time runs' loops (one vehicle, and the fleet) under SCHED_FIFO N, their ground "
+                        "stations at normal priority (Linux, 1-99; needs root, CAP_SYS_NICE or `ulimit -r N`) "
+                        "(default: normal priority)")
     _quiet_option(b)
     b.set_defaults(func=cmd_bench)
 
@@ -1012,6 +1053,7 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--speedup", type=float, default=1.0, metavar="X", help="X times real time (default %(default)g)")
     pace.add_argument("--lockstep", action="store_true", help="as fast as the CPU allows")
     r.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds (default: at Ctrl-C)")
+    r.add_argument("--realtime-priority", type=int, metavar="N", help=PRIORITY_HELP)
     r.add_argument("--mavlink", action="append", metavar="URL",
                    help="a pymavlink connection string (repeatable); 'default' is tcpin:127.0.0.1:5760 and "
                         "udpout:127.0.0.1:14550 (default: those two)")

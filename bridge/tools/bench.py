@@ -22,6 +22,7 @@ from bridge.files import config
 from bridge.bus.canbus import parse_bus_spec
 from bridge.tools.bench_codec import measure_codec
 from bridge.harness.sim import Simulation
+from bridge.harness.priority import RealtimePriority
 
 BENCH_SIM_S = 60.0
 
@@ -44,6 +45,43 @@ def machine() -> dict:
         "system": f"{platform.system()} {platform.release()}",
         "load_average_1_5_15_min": [round(x, 2) for x in os.getloadavg()],  # the machine's load when measured
     }
+
+
+def _cpu_jiffies() -> list[int] | None:
+    """The machine's CPU time by state since boot (Linux's /proc/stat: user, nice, system, idle,
+    iowait, irq, softirq, steal), or None where there is no such file."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    return [int(x) for x in fields[1:9]]
+
+
+class MachineDuring:
+    """What the whole machine did while a real-time run ran: the share of all its CPUs that was
+    busy (every process, ours included) and the share its hypervisor took away (steal). A tick
+    start error the run's own figures cannot explain often shows up here."""
+
+    def __enter__(self) -> "MachineDuring":
+        self._start = _cpu_jiffies()
+        self._end = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._end = _cpu_jiffies()
+
+    def summary(self) -> dict | None:
+        if self._start is None or self._end is None:
+            return None
+        d = [b - a for a, b in zip(self._start, self._end)]
+        total = sum(d)
+        if total <= 0:
+            return None
+        return {"busy_percent_of_all_cpus": round(100.0 * (total - d[3] - d[4] - d[7]) / total, 2),
+                "steal_percent_of_all_cpus": round(100.0 * d[7] / total, 2), "cpus": os.cpu_count()}
 
 
 def _scenario(plant: str, rate_hz: int) -> config.SimConfig:
@@ -117,9 +155,10 @@ REPORT_REALTIME_S = 600.0  # and of `auvemu bench --report`: ten minutes, for th
 
 
 def run_bench(quick: bool = False, repeats: int = 5, realtime_s: float | None = None,
-              log_download_mb: float | None = None, progress=None) -> dict:
+              log_download_mb: float | None = None, progress=None, priority: int | None = None) -> dict:
     """Every figure; `progress(done, total, name)`, if given, is told before each which it is
-    (and once at the end), outside the timed runs."""
+    (and once at the end), outside the timed runs. `priority`: the real-time runs' loops under
+    SCHED_FIFO at that priority (bridge/harness/priority.py), their ground stations not."""
     from bridge.tools.campaign.bench import campaign_bench
 
     repeats = 1 if quick else max(1, repeats)
@@ -160,7 +199,7 @@ def run_bench(quick: bool = False, repeats: int = 5, realtime_s: float | None = 
     rt = None
     if rt_s > 0:
         tell(done, total, f"real time, {rt_s:g} s with a ground station")
-        rt = realtime(rt_s)
+        rt = realtime(rt_s, priority=priority)
         done += 1
     fleet_runs = []
     for n in fleet_sizes:
@@ -171,7 +210,7 @@ def run_bench(quick: bool = False, repeats: int = 5, realtime_s: float | None = 
     if rt_s > 0:
         n = 3 if quick else FLEET_REALTIME_VEHICLES
         tell(done, total, f"a fleet of {n} in real time, {rt_s:g} s")
-        fleet_rt = fleet_realtime(n, rt_s)
+        fleet_rt = fleet_realtime(n, rt_s, priority=priority)
         done += 1
     tell(done, total, "a campaign on 1 and 2 local workers")
     # a campaign of 60 s paper steps on 1 local worker and on 2 (None without the campaign extra)
@@ -326,9 +365,10 @@ class GcWatch:
                 "outside_tasks": list(self.between)}
 
 
-def realtime(seconds: float = 60.0, rate_hz: int = 50) -> dict:
+def realtime(seconds: float = 60.0, rate_hz: int = 50, priority: int | None = None) -> dict:
     """A real-time run with a ground station connected over TCP: loop timing, CPU, and the time
-    from a CONDITION_YAW leaving the ground station to the first ArrayCommand that acts on it."""
+    from a CONDITION_YAW leaving the ground station to the first ArrayCommand that acts on it.
+    `priority`: the loop's thread under SCHED_FIFO (the ground station's thread stays as it was)."""
     import resource
     import threading
     import time
@@ -380,8 +420,9 @@ def realtime(seconds: float = 60.0, rate_hz: int = 50) -> dict:
     cpu0 = time.process_time()
     wall0 = time.perf_counter()
     t.start()
+    prio = RealtimePriority(priority)
     try:
-        with GcWatch(emu.sim.scheduler) as gc_watch:
+        with GcWatch(emu.sim.scheduler) as gc_watch, prio, MachineDuring() as during:
             emu.run(seconds)
     finally:
         stop.set()
@@ -405,6 +446,8 @@ def realtime(seconds: float = 60.0, rate_hz: int = 50) -> dict:
         # every collection by generation (0, 1, 2), from gc.callbacks: inside a task there should be none
         "gc_collections": gc_watch.summary(),
         "cpu_percent_of_one_core": round(100.0 * cpu / wall, 2),
+        "priority": prio.summary(),
+        "machine_during_run": during.summary(),
         "command_to_actuator_ms": {
             "samples": len(lat),
             "median": round(1e3 * lat[len(lat) // 2], 3) if lat else None,
@@ -607,11 +650,13 @@ def fleet_lockstep(n: int, sim_s: float, repeats: int, rate_hz: int = 50) -> dic
             "realtime_factor": round(vts / n / rate_hz, 2)}
 
 
-def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate_hz: int = 50) -> dict:
+def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate_hz: int = 50,
+                   priority: int | None = None) -> dict:
     """`n` vehicles in real time at `rate_hz` with a ground station in its own process on the shared
     UDP endpoint (as QGroundControl on 14550: it reads everything, heartbeats, puts every vehicle in
     GUIDED, arms it and sends it a heading in turn): the fleet clock's tick start error, overruns,
-    and the CPU of the fleet's process."""
+    and the CPU of the fleet's process. `priority`: the fleet's loop under SCHED_FIFO (the ground
+    station's process, started before, stays at normal priority)."""
     import multiprocessing
     import time
 
@@ -626,9 +671,11 @@ def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate
         load = [round(x, 2) for x in os.getloadavg()]
         fleet = Fleet(vehicles=n, base_port=0, ground_station=[f"udpout:127.0.0.1:{port}"], speedup=1.0,
                       overrides={"autopilot.rate_hz": rate_hz}, keep_log=False)
+        prio = RealtimePriority(priority)
         cpu0, wall0 = time.process_time(), time.perf_counter()
         try:
-            fleet.run(seconds)
+            with prio, MachineDuring() as during:
+                fleet.run(seconds)
         finally:
             wall = time.perf_counter() - wall0
             cpu = time.process_time() - cpu0
@@ -648,6 +695,8 @@ def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate
         "tick_period_error_histogram": [[round(edge * 1e3, 4), c] for edge, c in s.tick_period_error.buckets()],
         "late_ticks": s.late_ticks, "task_overruns": task_overruns, "overruns": s.late_ticks + task_overruns,
         "cpu_percent_of_one_core": round(100.0 * cpu / wall, 2),
+        "priority": prio.summary(),
+        "machine_during_run": during.summary(),
         "ground_station": seen,
         "load_average_at_start": load,  # a shared machine: what else ran then
         "targets": {"tick_period_error_p99_ms_max": 1.0, "overruns": 0, "cpu_percent_of_one_core_max": 50.0},

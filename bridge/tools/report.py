@@ -271,6 +271,21 @@ def plot_compare(path: str | Path, runs: list[tuple[str, dict, bool]], title: st
     plt.close(fig)
 
 
+def _priority_text(p: dict | None) -> str:
+    """A real-time run's scheduling (bench's `priority`, bridge/harness/priority.py) in words."""
+    if not p or p.get("requested") is None:
+        return "normal"
+    return f"{p['policy']} {p['requested']}" if p["granted"] else f"normal ({p['policy']} {p['requested']} refused)"
+
+
+def _during_text(d: dict | None) -> str:
+    """What the whole machine did during a real-time run (bench's `machine_during_run`)."""
+    if not d:
+        return "machine during the run: not known here"
+    return (f"machine busy {d['busy_percent_of_all_cpus']:g} % of {d['cpus']} CPUs, "
+            f"host steal {d['steal_percent_of_all_cpus']:g} %")
+
+
 def _plot_fleet(top, bottom, fleet: dict, machine: dict) -> None:
     """The fleet figure: CPU per vehicle-tick in lockstep against the fleet's size (flat if a
     vehicle costs the same however many fly), and the real-time run against its targets."""
@@ -300,6 +315,7 @@ def _plot_fleet(top, bottom, fleet: dict, machine: dict) -> None:
             f"overruns {rt['overruns']} (late ticks {rt['late_ticks']}, task {rt['task_overruns']}; target 0)",
             f"CPU {rt['cpu_percent_of_one_core']} % of one core (target <= {t['cpu_percent_of_one_core_max']:g})",
             f"load average (1, 5, 15 min) at its start: {rt.get('load_average_at_start')}",
+            f"loop priority: {_priority_text(rt.get('priority'))}; {_during_text(rt.get('machine_during_run'))}",
         ]
         bottom.text(0.0, 0.95, "\n".join(lines), va="top", fontsize=9, family="monospace")
 
@@ -368,6 +384,8 @@ def plot_bench(path: str | Path, result: dict) -> None:
         f"start-up to first HEARTBEAT: {result.get('startup_to_first_heartbeat_s')} s",
         f"peak RSS (real-time run): {rt['peak_rss_mb'] if rt else '-'} MB",
         f"CPU, real time: {rt['cpu_percent_of_one_core'] if rt else '-'} % of one core",
+        f"real-time loop priority: {_priority_text(rt.get('priority')) if rt else '-'}",
+        f"  {_during_text(rt.get('machine_during_run')) if rt else '-'}",
         "DroneCAN codec per tick (encode / decode):",
         f"  ours {codec.get('ours_encode_us')} / {codec.get('ours_decode_us')} µs, "
         f"pydronecan {codec.get('pydronecan_encode_us')} / {codec.get('pydronecan_decode_us')} µs",

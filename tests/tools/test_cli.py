@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 
@@ -93,7 +94,7 @@ def test_compare_runs_every_controller(tmp_path):
 
 
 def test_bench_prints_json_and_writes_its_report(tmp_path):
-    r = auvemu("bench", "--quick", "--report", tmp_path / "bench")
+    r = auvemu("bench", "--quick", "--report", tmp_path / "bench", "--realtime-priority", "1")
     out = json.loads(r.stdout)
     assert json.loads((tmp_path / "bench" / "bench.json").read_text()) == out
     assert (tmp_path / "bench" / "bench.png").read_bytes()[:4] == b"\x89PNG"
@@ -133,6 +134,12 @@ def test_bench_prints_json_and_writes_its_report(tmp_path):
     assert frt["vehicles"] == 3 and frt["ground_station"]["systems_heard"] == 3
     assert sum(n for _, n in frt["tick_period_error_histogram"]) == frt["seconds"] * 50 - 1
     assert frt["overruns"] == frt["late_ticks"] + frt["task_overruns"] and 0 < frt["cpu_percent_of_one_core"]
+    for run in (rt, frt):  # the loops under SCHED_FIFO 1, or why not (without the privilege)
+        p = run["priority"]
+        assert (p["requested"], p["policy"]) == (1, "SCHED_FIFO") and p["granted"] == (p["reason"] is None)
+        during = run["machine_during_run"]  # Linux: from /proc/stat; the run itself kept a CPU busy
+        assert during["cpus"] == os.cpu_count() and 0 < during["busy_percent_of_all_cpus"] <= 100
+        assert 0 <= during["steal_percent_of_all_cpus"] <= 100
     assert len(out["machine"]["load_average_1_5_15_min"]) == 3
     camp = out["campaign"]  # --quick: 2 paper steps of 5 s through a campaign on 1 and on 2 local workers, once
     assert (camp["runs_per_round"], camp["rounds"]) == (2, 1) and camp["bare_run_s"] > 0 and camp["cores"] >= 1
@@ -279,6 +286,12 @@ def test_a_leg_without_a_step_shows_dashes_not_never(tmp_path):
     (["autopilot", "--can", "virtual", "--lockstep", "--wait", "nan"], "--wait nan: expected a finite number > 0"),
     (["bench", "--repeats", "0"], "--repeats 0: expected a finite number > 0 of runs per figure"),
     (["bench", "--realtime", "-1"], "--realtime -1: expected a finite number ≥ 0 of seconds"),
+    (["run", "--realtime-priority", "0"], "--realtime-priority 0: expected an integer 1…99 (SCHED_FIFO priority"),
+    (["bench", "--realtime-priority", "100"], "--realtime-priority 100: expected an integer 1…99"),
+    (["run", "--lockstep", "--realtime-priority", "20"],
+     "--realtime-priority 20 --lockstep: a lockstep run never waits, so under SCHED_FIFO it would hold a core"),
+    (["run", "--vehicles", "2", "--lockstep", "--realtime-priority", "20"], "--realtime-priority 20 --lockstep:"),
+    (["plant", "--can", "virtual", "--lockstep", "--realtime-priority", "5"], "--realtime-priority 5 --lockstep:"),
 ])
 def test_impossible_numeric_options_are_usage_errors_not_bugs(args, message):
     """Regression: `--speedup 0` and `--duration nan` ended in "internal error" (exit 3), and
@@ -513,3 +526,19 @@ def test_params_export_all_needs_no_parameter_file(tmp_path):
     out = tmp_path / "all.parm"
     auvemu("params", "export", out, "--all", "--params", "none")
     assert "HSM_BETA" in out.read_text() and not (tmp_path / "none").exists()
+
+
+def test_the_machine_during_a_real_time_run_is_its_cpu_shares_from_proc_stat(monkeypatch):
+    from bridge.tools import bench
+
+    # user, nice, system, idle, iowait, irq, softirq, steal: +100 user, +10 system, +200 idle, +40 steal
+    seq = iter([[100, 0, 50, 800, 10, 0, 0, 40], [200, 0, 60, 1000, 10, 0, 0, 80]])
+    monkeypatch.setattr(bench, "_cpu_jiffies", lambda: next(seq))
+    with bench.MachineDuring() as d:
+        pass
+    assert d.summary() == {"busy_percent_of_all_cpus": 31.43, "steal_percent_of_all_cpus": 11.43,
+                           "cpus": os.cpu_count()}
+    monkeypatch.setattr(bench, "_cpu_jiffies", lambda: None)  # not Linux: no /proc/stat
+    with bench.MachineDuring() as d:
+        pass
+    assert d.summary() is None
