@@ -19,6 +19,8 @@ from pathlib import Path
 # threads that spin on this 2-core class of machine and disturb the loop's timing.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from bridge.files.text import counted  # noqa: E402  (after the environment above)
+
 EXIT_USAGE = 2
 EXIT_BUG = 3
 
@@ -31,6 +33,7 @@ class UsageError(Exception):
 POSITIVE_OPTIONS = (("speedup", "--speedup", "times real time", False),
                     ("duration", "--duration", "simulated seconds", False), ("wait", "--wait", "seconds", False),
                     ("realtime", "--realtime", "seconds (0 skips the run)", True),
+                    ("log_download", "--log-download", "megabytes (0 skips the download)", True),
                     ("repeats", "--repeats", "runs per figure", False))
 
 
@@ -42,6 +45,39 @@ def check_options(args) -> None:
             continue
         if not (math.isfinite(x) and (x >= 0 if zero_ok else x > 0)):
             raise UsageError(f"{flag} {x:g}: expected a finite number {'≥' if zero_ok else '>'} 0 of {what}")
+
+
+def _log_directory(path: str | None) -> None:
+    """Refuse a --log-dir that could not hold the run's logs, before anything opens and without
+    writing anything: an existing one must be a writable directory; a missing one, made by the
+    run, needs its nearest existing parent to be one."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.exists():
+        if not p.is_dir():
+            raise UsageError(f"--log-dir {path}: is a file; expected a directory for the run's logs")
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise UsageError(f"--log-dir {path}: the directory cannot be written")
+        return
+    parent = p.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"--log-dir {path}: cannot be made: {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"--log-dir {path}: cannot be made: {parent} cannot be written")
+
+
+def _logs_opened(emus, owner=None) -> None:
+    """After start-up, before the first tick: a --log-dir the system refused to make (which the
+    checks above cannot foresee, e.g. under /proc, or as root) stops the run, closed, as a usage
+    error; a vehicle run through the API would go on without its logs and say so."""
+    for emu in emus:
+        if emu.log_failures:
+            path, reason = next(iter(emu.log_failures.items()))
+            (owner or emu).close()
+            raise UsageError(f"--log-dir {path}: {reason}")
 
 
 def _writable_output(path: str, flag: str, in_place: bool = True) -> None:
@@ -426,13 +462,19 @@ def banner_lines(emu, mission_arg: str | None) -> list[str]:
     return lines
 
 
-def _loop_summary(s: dict) -> str:
-    """The real-time record of a paced run, in one line (Scheduler.realtime_summary)."""
+def _loop_summary(s: dict, speedup: float = 1.0) -> str:
+    """The real-time record of a paced run, in one line (Scheduler.realtime_summary, or a fleet's
+    Fleet.realtime_summary, whose control budget names the vehicle that came nearest to it)."""
     ctl = s["budgets"].get("control")
-    budget = f"; control at most {ctl['max_ms']:.2f} ms of its {ctl['budget_ms']:g} ms budget" if ctl else ""
+    wall = "" if speedup == 1.0 else f" (wall time at {speedup:g}x)"
+    who = f" ({ctl['vehicle']})" if ctl and "vehicle" in ctl else ""
+    budget = (f"; control at most {ctl['max_ms']:.2f} ms{who} of its {ctl['budget_ms']:g} ms budget{wall}"
+              if ctl else "")
     at = s["worst_start_error_at_s"]
     worst = f", worst tick start {s['worst_start_error_ms']:.2f} ms off at {at:.2f} s" if at is not None else ""
-    return (f"loop {s['ticks']} ticks, {s['overruns']} overruns ({s['late_ticks']} late ticks){worst}, "
+    tasks = f", {counted(s['task_overruns'], 'task')} over budget" if "task_overruns" in s else ""
+    return (f"loop {counted(s['ticks'], 'tick')}, {counted(s['overruns'], 'overrun')} "
+            f"({counted(s['late_ticks'], 'late tick')}{tasks}){worst}, "
             f"longest tick {s['longest_tick_ms']:.2f} ms of a {s['period_ms']:g} ms period{budget}")
 
 
@@ -469,6 +511,7 @@ def cmd_run(args) -> int:
         raise UsageError(f"{'--json' if args.json else '--plot'} reports on a mission: give --mission FILE too")
     if args.plot and not fleet:
         _writable_output(args.plot, "--plot")
+    _log_directory(args.log_dir)
     run = _run_fleet if fleet else _run_vehicle
     real_stdout = sys.stdout
     if not args.json:
@@ -506,6 +549,7 @@ def _run_vehicle(args, real_stdout) -> int:
                        require_mission_items=bool(args.mission))
     except (LinkError, ParamFileError, MissionFileError) as e:
         raise UsageError(str(e)) from None
+    _logs_opened([emu])
     stop = lambda *_: emu.stop()  # noqa: E731
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
@@ -535,7 +579,7 @@ def _run_vehicle(args, real_stdout) -> int:
         saved = f"; parameters in {emu.store.path}" if emu.store.path and emu.store.values else ""
         print(f"auvemu: stopped at {emu.now_s:.1f} s{saved}", flush=True)
         if emu.sim.scheduler.clock.paced:
-            print(f"auvemu: {_loop_summary(emu.sim.scheduler.realtime_summary())}", flush=True)
+            print(f"auvemu: {_loop_summary(emu.sim.scheduler.realtime_summary(), args.speedup)}", flush=True)
     if args.mission and emu.sim.recorder.rows:
         from bridge.tools.report import summary_lines
         from bridge.harness.runner import mission_report
@@ -583,7 +627,8 @@ def _fleet_status_line(name: str, emu) -> str:
 
 def _fleet_line(fleet) -> str:
     sched = fleet.scheduler
-    loop = f"{sched.base_rate_hz} Hz {'ok' if not sched.overruns else f'{sched.overruns} overruns'}"
+    over = fleet.overruns
+    loop = f"{sched.base_rate_hz} Hz {'ok' if not over else counted(over, 'overrun')}"
     if sched.clock.paced:
         loop += f" p99 {sched.tick_period_error.percentile(99) * 1e3:.2f} ms"
     r = fleet.routing()
@@ -639,6 +684,7 @@ def _run_fleet(args, real_stdout) -> int:
                       isolate=True)
     except (LinkError, ParamFileError, MissionFileError) as e:
         raise UsageError(str(e)) from None
+    _logs_opened(fleet.vehicles, fleet)
     stop = lambda *_: fleet.stop()  # noqa: E731
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
@@ -673,6 +719,8 @@ def _run_fleet(args, real_stdout) -> int:
         kept = [str(emu.store.path) for emu in fleet.vehicles if emu.store.path and emu.store.values]
         saved = f"; parameters in {', '.join(kept)}" if kept else ""
         print(f"auvemu: fleet stopped at {fleet.now_s:.1f} s{saved}", flush=True)
+        if fleet.scheduler.clock.paced:
+            print(f"auvemu: {_loop_summary(fleet.realtime_summary(), args.speedup)}", flush=True)
     if not with_mission:
         return 0
     from bridge.harness.runner import mission_report
@@ -816,7 +864,7 @@ def cmd_schema(args) -> int:
             raise UsageError("schema --out: name the KIND to write, or all (auvemu schema all --out DIR)")
         for k in schema.kinds():
             also = f" (also: {', '.join(k.aliases)})" if k.aliases else ""
-            print(f"{k.name:<10} {k.title}{also}; shipped as config/schema/{k.file_name}")
+            print(f"{k.name:<10} {k.title}{also}; shipped as {k.path}")
         return 0
     if args.kind == "all":
         if not args.out:
@@ -999,10 +1047,11 @@ def build_parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("schema", help="JSON Schema of a kind of file, for editors (docs/schema.md)",
                         description="Print the JSON Schema (draft 2020-12) of a kind of file users edit, generated "
                                     "from the schema tables: config (configuration and mission files; also "
-                                    "'configuration', 'mission') or vehicle. Without KIND: list the kinds. "
-                                    "'all --out DIR' writes every kind's schema into DIR (config/schema holds "
-                                    "the shipped ones).")
-    sc.add_argument("kind", nargs="?", metavar="KIND", help="config, configuration, mission, vehicle, or all")
+                                    "'configuration', 'mission'), vehicle, fleet or campaign. Without KIND: list "
+                                    "the kinds and where the shipped schemas are. 'all --out DIR' writes every "
+                                    "kind's schema into DIR.")
+    sc.add_argument("kind", nargs="?", metavar="KIND",
+                    help="config (also configuration, mission), vehicle, fleet, campaign, or all")
     sc.add_argument("--out", metavar="FILE", help="write the schema to FILE (with all: a directory) (default: stdout)")
     sc.set_defaults(func=cmd_schema)
 
@@ -1036,7 +1085,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "endpoints for QGroundControl, MAVProxy, MAVSDK or scripts. It says at start "
                                    "which parameter file and mission store it uses and what they changed, prints a "
                                    "status line a second (docs/ground-stations.md explains each field) and every "
-                                   "STATUSTEXT it sends. Writes ./auvemu.parm when a parameter is set and "
+                                   "STATUSTEXT it sends. Writes ./auvemu.parm when a parameter is set, "
+                                   "./auvemu.parm.seed (the hardware UID's seed) at the first start, and "
                                    "./auvemu-mission.plan when a mission is uploaded.")
     r.add_argument("--config", metavar="FILE", help="configuration file (default: the embedded one, "
                                                      "written out in config/default.yaml)")

@@ -70,3 +70,8 @@ def show_path(path) -> str:
     is absurdly long (a name taken from a hostile file's `vehicle:` key)."""
     s = str(path)
     return s if s.isprintable() and len(s) <= 300 else show(s, 200)
+
+
+def counted(n: int, noun: str, plural: str | None = None) -> str:
+    """`n` and the noun in the number it takes: "1 task overrun", "2 task overruns"."""
+    return f"{n} {noun if n == 1 else (plural or noun + 's')}"

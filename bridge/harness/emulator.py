@@ -29,6 +29,7 @@ from bridge.bus.canbus import BusSpec, BusSpecError
 from bridge.mavlink.vehicle import MavlinkVehicle
 from bridge.files.params import ParamStore
 from bridge.files.runlog import CsvSink
+from bridge.files.text import counted
 from bridge.harness.sim import Progress, Simulation, run_scheduler
 
 DEFAULT_ENDPOINTS = ("tcpin:127.0.0.1:5760", "udpout:127.0.0.1:14550")
@@ -274,12 +275,13 @@ class Emulator:
         worst = max(((t.name, st.exec_time.max, t.budget_s) for t, st in sched.table() if t.budget_s),
                     key=lambda x: x[1] / x[2], default=None)
         detail = ""
-        if worst is not None:
+        if worst is not None:  # in wall time, as the run's closing record says (Scheduler.realtime_summary)
             speedup = sched.clock.speedup if sched.clock.paced else 1.0
-            detail = (f"; {worst[0]} has taken up to {worst[1] * speedup * 1e3:.1f} ms of its "
-                      f"{worst[2] * 1e3:.1f} ms budget")
-        self.firmware.event(now_s, "warning", f"Loop behind real time: {over - seen_over} task overruns, "
-                                              f"{late - seen_late} late ticks re-anchored{detail}")
+            at = "" if speedup == 1.0 else f" (wall time at {speedup:g}x)"
+            detail = (f"; {worst[0]} has taken up to {worst[1] * 1e3:.{1 if speedup == 1.0 else 2}f} ms of its "
+                      f"{worst[2] / speedup * 1e3:.{1 if speedup == 1.0 else 2}f} ms budget{at}")
+        self.firmware.event(now_s, "warning", f"Loop behind real time: {counted(over - seen_over, 'task overrun')}, "
+                                              f"{counted(late - seen_late, 'late tick')} re-anchored{detail}")
         self._loop_seen = (over, late)
         self._loop_said_s = now_s
 

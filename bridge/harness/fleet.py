@@ -253,6 +253,37 @@ class Fleet:
                 total[k] = total.get(k, 0) + n
         return total
 
+    @property
+    def task_overruns(self) -> int:
+        """Tasks over their budget in the vehicles' own schedulers (a late tick is the fleet's,
+        counted once by its scheduler; each vehicle counts it too)."""
+        return sum(emu.sim.scheduler.overruns - emu.sim.scheduler.late_ticks for emu in self.vehicles)
+
+    @property
+    def overruns(self) -> int:
+        """The fleet's late ticks and every vehicle's tasks over budget."""
+        return self.scheduler.overruns + self.task_overruns
+
+    def realtime_summary(self) -> dict:
+        """The fleet's real-time record (Scheduler.realtime_summary of its clock), its overruns
+        counting every vehicle's tasks over budget, and each budgeted task's worst over all
+        vehicles (the vehicle named). Times in wall milliseconds."""
+        s = self.scheduler.realtime_summary()
+        s["task_overruns"] = self.task_overruns
+        s["overruns"] = self.overruns
+        budgets: dict[str, dict] = {}
+        for name, emu in zip(self.names, self.vehicles):
+            for task, b in emu.sim.scheduler.realtime_summary()["budgets"].items():
+                mine = budgets.get(task)
+                if mine is None:
+                    budgets[task] = {**b, "vehicle": name}
+                else:
+                    mine["overruns"] += b["overruns"]
+                    if b["max_ms"] > mine["max_ms"]:
+                        mine["max_ms"], mine["vehicle"] = b["max_ms"], name
+        s["budgets"] = budgets
+        return s
+
     def status(self) -> dict:
         sched = self.scheduler
         return {
@@ -260,7 +291,7 @@ class Fleet:
             "source": self.plan.source,
             "now_s": self.now_s,
             "base_rate_hz": sched.base_rate_hz,
-            "overruns": sched.overruns,
+            "overruns": self.overruns,
             "ground_station": [s.status() for s in self.shared],
             "routing": self.routing(),
             "vehicles": [{"name": n, "sysid": emu.vehicle.sysid, "addresses": emu.addresses(),

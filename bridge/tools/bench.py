@@ -687,7 +687,7 @@ def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate
         if gs.is_alive():
             gs.terminate()
     s = fleet.scheduler
-    task_overruns = sum(v.sim.scheduler.overruns - v.sim.scheduler.late_ticks for v in fleet.vehicles)
+    task_overruns = fleet.task_overruns
     return {
         "vehicles": n, "seconds": seconds, "rate_hz": rate_hz,
         "tick_period_error_ms": {k: round(v, 4) for k, v in s.tick_period_error.summary_ms().items()

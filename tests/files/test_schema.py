@@ -151,6 +151,8 @@ def test_schema_writes_out_and_all_writes_each_kind(tmp_path):
     listing = auvemu("schema")
     assert listing.returncode == 0 and [line.split()[0] for line in listing.stdout.splitlines()] == ["config", "vehicle", "fleet",
                                                                                                  "campaign"]
+    for line, k in zip(listing.stdout.splitlines(), schema.kinds()):  # where the installed files are
+        assert line.endswith(f"; shipped as {k.path}") and k.path.is_file()
 
 
 @pytest.mark.parametrize("args, message", [

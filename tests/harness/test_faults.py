@@ -354,7 +354,7 @@ def test_a_task_over_its_budget_is_reported_and_the_loop_catches_up_without_a_bu
         c.wait("HEARTBEAT")
         guided_on_heading(c, 20.0, settle_s=20.0)
         texts = [t for t in c.texts() if t.startswith("Loop behind real time")]
-        assert texts == ["Loop behind real time: 1 task overruns, 1 late ticks re-anchored; "
+        assert texts == ["Loop behind real time: 1 task overrun, 1 late tick re-anchored; "
                          "slow has taken up to 100.0 ms of its 5.0 ms budget"]
         sched = emu.sim.scheduler
         assert sched.late_ticks == 1 and dict(sched.stats())["slow"]["overruns"] == 1

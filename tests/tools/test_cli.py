@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -286,6 +287,8 @@ def test_a_leg_without_a_step_shows_dashes_not_never(tmp_path):
     (["autopilot", "--can", "virtual", "--lockstep", "--wait", "nan"], "--wait nan: expected a finite number > 0"),
     (["bench", "--repeats", "0"], "--repeats 0: expected a finite number > 0 of runs per figure"),
     (["bench", "--realtime", "-1"], "--realtime -1: expected a finite number ≥ 0 of seconds"),
+    (["bench", "--log-download", "nan"], "--log-download nan: expected a finite number ≥ 0 of megabytes"),
+    (["bench", "--log-download", "-1"], "--log-download -1: expected a finite number ≥ 0 of megabytes (0 skips"),
     (["run", "--realtime-priority", "0"], "--realtime-priority 0: expected an integer 1…99 (SCHED_FIFO priority"),
     (["bench", "--realtime-priority", "100"], "--realtime-priority 100: expected an integer 1…99"),
     (["run", "--lockstep", "--realtime-priority", "20"],
@@ -445,6 +448,25 @@ def test_a_port_in_use_refuses_the_start_before_any_log_is_opened(tmp_path):
                    "--mission-store", "none", "--mavlink", f"tcpin:127.0.0.1:{port}", check=False)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and str(port) in r.stderr
     assert {f: f.read_text() for f in files} == files
+
+
+@pytest.mark.parametrize("fleet", [False, True])
+def test_a_log_dir_that_cannot_hold_the_logs_is_refused_with_exit_2(tmp_path, fleet):
+    """Regression: `--log-dir /proc/x` printed `Logging stopped` on the console and ran on, exit 0,
+    while --can-log to a missing directory was refused."""
+    afile = tmp_path / "afile"
+    afile.write_text("not a directory\n")
+    run = ["run", "--lockstep", "--duration", "1", "--params", "none", "--mission-store", "none", "--quiet",
+           "--mavlink", "udpout:127.0.0.1:9"] + (["--vehicles", "2", "--base-port", "0"] if fleet else [])
+    cases = [(afile, f"--log-dir {afile}: is a file; expected a directory for the run's logs"),
+             (afile / "sub", f"--log-dir {afile / 'sub'}: cannot be made: {afile} is a file, not a directory")]
+    if Path("/proc/self").is_dir():  # Linux: a directory nobody can make, whatever the checks foresee
+        cases.append((Path("/proc/auvemu-x"), "--log-dir /proc/auvemu-x" + ("/auv1" if fleet else "") +
+                      ": cannot create: No such file or directory"))
+    for path, message in cases:
+        r = auvemu(*run, "--log-dir", path, check=False)
+        assert r.returncode == 2 and r.stdout == "" and r.stderr == f"auvemu: error: {message}\n"
+    assert afile.read_text() == "not a directory\n"
 
 
 def test_a_run_that_changes_no_parameter_leaves_the_file_as_the_user_wrote_it(tmp_path):

@@ -106,5 +106,5 @@ def test_a_paced_run_ends_with_its_real_time_record(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr
     last = r.stdout.splitlines()[-1]
-    assert last.startswith("auvemu: loop 100 ticks, ") and " overruns (" in last and "worst tick start " in last
-    assert "of a 2 ms period; control at most " in last and " of its 1 ms budget" in last
+    assert re.match(r"auvemu: loop 100 ticks, \d+ overruns? \(\d+ late ticks?\), worst tick start ", last), last
+    assert "of a 2 ms period; control at most " in last and " of its 1 ms budget (wall time at 10x)" in last

@@ -17,6 +17,7 @@ import math
 from typing import Any, Iterable, Sequence
 
 from bridge.files.campaign import Criterion
+from bridge.files.text import counted
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 
 QUANTILES = (("min", 0.0), ("p5", 0.05), ("p25", 0.25), ("p50", 0.5), ("p75", 0.75), ("p95", 0.95), ("max", 1.0))
@@ -149,7 +150,8 @@ def text(summary: dict) -> list[str]:
         lines.append(f"this run   nothing to run: all {s['runs']} runs were saved before")
     elif s.get("ran") is not None:
         rate = f", {s['runs_per_minute']:.1f} runs/min" if s.get("runs_per_minute") else ""
-        lines.append(f"this run   {s['ran']} runs in {s['wall_time_s']:.1f} s on {s['workers']} workers{rate}"
+        lines.append(f"this run   {counted(s['ran'], 'run')} in {s['wall_time_s']:.1f} s on "
+                     f"{counted(s['workers'], 'worker')}{rate}"
                      + (f"; {s['resumed']} done before (resumed)" if s.get("resumed") else ""))
     if s.get("results"):
         lines.append(f"results    {s['results']}")
