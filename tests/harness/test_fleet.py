@@ -500,3 +500,41 @@ def test_the_router_routes_hostile_input_as_an_independent_reading_says_and_neve
             assert emu.vehicle.counters.handler_errors == 0
             assert math.isfinite(emu.firmware.status.rudder_cmd_rad)
             assert emu.now_s == pytest.approx(f.now_s)
+
+
+def test_a_vehicles_task_over_budget_is_the_fleets_overrun_on_its_status_line_and_record():
+    """Regression: a vehicle's console said `Loop behind real time: 1 task overrun` while the fleet's
+    line still said `loop 50 Hz ok` (it counted only the fleet clock's own late ticks)."""
+    from autopilot.scheduler import WallClock
+    from bridge import cli
+
+    class FakeWall:  # the wall clock, advanced only by the loop's sleeps and the slow task
+        t = 0.0
+
+        def now(self) -> float:
+            return self.t
+
+        def sleep(self, dt: float) -> None:
+            self.t += dt
+
+    wall = FakeWall()
+    with Fleet(vehicles=2, base_port=0, ground_station=["udpin:127.0.0.1:0"], speedup=1.0) as f:
+        f.scheduler.clock = WallClock(1.0, sleep=wall.sleep, now=wall.now)
+        for emu in f.vehicles:
+            emu.sim.scheduler.clock.now = wall.now
+        slow_tick = [75]
+
+        def slow(now_s: float) -> None:
+            if round(now_s * 50) == slow_tick[0]:
+                wall.t += 0.008  # within the 20 ms period, over the 5 ms budget: not a late tick
+
+        f.vehicles[1].add_task(Task("slow", 50, slow, budget_s=0.005))
+        f.step(1.0)
+        assert f.overruns == 0 and "loop 50 Hz ok" in cli._fleet_line(f)
+        f.step(1.0)
+        assert f.scheduler.late_ticks == 0 and f.task_overruns == 1 and f.overruns == 1
+        assert "loop 50 Hz 1 overrun " in cli._fleet_line(f) and f.status()["overruns"] == 1
+        record = f.realtime_summary()
+        assert (record["overruns"], record["task_overruns"], record["late_ticks"]) == (1, 1, 0)
+        assert record["budgets"]["slow"] == {"max_ms": 8.0, "budget_ms": 5.0, "overruns": 1, "vehicle": "auv2"}
+        assert cli._loop_summary(record).startswith("loop 100 ticks, 1 overrun (0 late ticks, 1 task over budget)")
