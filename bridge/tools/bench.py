@@ -619,6 +619,8 @@ def startup_to_first_heartbeat(timeout_s: float = 60.0) -> float:
 FLEET_SIZES = (1, 10, 50)
 FLEET_SIM_S = 10.0
 FLEET_REALTIME_VEHICLES = 10
+# what a fleet of 10 at 50 Hz with a ground station should hold in real time (docs/fleets.md)
+FLEET_REALTIME_TARGETS = {"tick_period_error_p99_ms_max": 1.0, "overruns": 0, "cpu_percent_of_one_core_max": 50.0}
 
 
 def fleet_lockstep(n: int, sim_s: float, repeats: int, rate_hz: int = 50) -> dict:
@@ -688,6 +690,9 @@ def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate
             gs.terminate()
     s = fleet.scheduler
     task_overruns = fleet.task_overruns
+    p99_ms = s.tick_period_error.summary_ms()["p99_ms"]
+    cpu_pct = 100.0 * cpu / wall
+    targets = FLEET_REALTIME_TARGETS
     return {
         "vehicles": n, "seconds": seconds, "rate_hz": rate_hz,
         "tick_period_error_ms": {k: round(v, 4) for k, v in s.tick_period_error.summary_ms().items()
@@ -699,7 +704,10 @@ def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate
         "machine_during_run": during.summary(),
         "ground_station": seen,
         "load_average_at_start": load,  # a shared machine: what else ran then
-        "targets": {"tick_period_error_p99_ms_max": 1.0, "overruns": 0, "cpu_percent_of_one_core_max": 50.0},
+        "targets": targets,
+        "targets_met": {"tick_period_error_p99": p99_ms <= targets["tick_period_error_p99_ms_max"],
+                        "overruns": s.late_ticks + task_overruns <= targets["overruns"],
+                        "cpu": cpu_pct <= targets["cpu_percent_of_one_core_max"]},
     }
 
 

@@ -278,6 +278,12 @@ def _priority_text(p: dict | None) -> str:
     return f"{p['policy']} {p['requested']}" if p["granted"] else f"normal ({p['policy']} {p['requested']} refused)"
 
 
+def _met(rt: dict, target: str) -> str:
+    """': met' or ': MISSED' for one of a real-time run's targets (bench's `targets_met`)."""
+    met = (rt.get("targets_met") or {}).get(target)
+    return "" if met is None else (": met" if met else ": MISSED")
+
+
 def _during_text(d: dict | None) -> str:
     """What the whole machine did during a real-time run (bench's `machine_during_run`)."""
     if not d:
@@ -311,9 +317,11 @@ def _plot_fleet(top, bottom, fleet: dict, machine: dict) -> None:
             f"fleet in real time: {rt['vehicles']} vehicles at {rt['rate_hz']} Hz, {rt['seconds']:g} s,",
             f"  a ground station on the shared UDP endpoint ({rt['ground_station'].get('systems_heard')} systems heard)",
             f"tick start error p50 {e['p50_ms']:.3f} ms, p99 {e['p99_ms']:.3f} ms (target <= "
-            f"{t['tick_period_error_p99_ms_max']:g}), max {e['max_ms']:.2f} ms",
-            f"overruns {rt['overruns']} (late ticks {rt['late_ticks']}, task {rt['task_overruns']}; target 0)",
-            f"CPU {rt['cpu_percent_of_one_core']} % of one core (target <= {t['cpu_percent_of_one_core_max']:g})",
+            f"{t['tick_period_error_p99_ms_max']:g}{_met(rt, 'tick_period_error_p99')}), max {e['max_ms']:.2f} ms",
+            f"overruns {rt['overruns']} (late ticks {rt['late_ticks']}, task {rt['task_overruns']}; target 0"
+            f"{_met(rt, 'overruns')})",
+            f"CPU {rt['cpu_percent_of_one_core']} % of one core (target <= {t['cpu_percent_of_one_core_max']:g}"
+            f"{_met(rt, 'cpu')})",
             f"load average (1, 5, 15 min) at its start: {rt.get('load_average_at_start')}",
             f"loop priority: {_priority_text(rt.get('priority'))}; {_during_text(rt.get('machine_during_run'))}",
         ]

@@ -135,6 +135,10 @@ def test_bench_prints_json_and_writes_its_report(tmp_path):
     assert frt["vehicles"] == 3 and frt["ground_station"]["systems_heard"] == 3
     assert sum(n for _, n in frt["tick_period_error_histogram"]) == frt["seconds"] * 50 - 1
     assert frt["overruns"] == frt["late_ticks"] + frt["task_overruns"] and 0 < frt["cpu_percent_of_one_core"]
+    t = frt["targets"]  # each target judged against the run's own figures
+    assert frt["targets_met"] == {
+        "tick_period_error_p99": frt["tick_period_error_ms"]["p99_ms"] <= t["tick_period_error_p99_ms_max"],
+        "overruns": frt["overruns"] == 0, "cpu": frt["cpu_percent_of_one_core"] <= t["cpu_percent_of_one_core_max"]}
     for run in (rt, frt):  # the loops under SCHED_FIFO 1, or why not (without the privilege)
         p = run["priority"]
         assert (p["requested"], p["policy"]) == (1, "SCHED_FIFO") and p["granted"] == (p["reason"] is None)
