@@ -566,7 +566,8 @@ def _run_vehicle(args, real_stdout) -> int:
                 bar.write(line)
 
         emu.add_task(Task("console", rate_at_most(emu.sim.rate_hz, 10), console))
-        print(f"auvemu: vehicle {emu.vehicle.sysid}/{emu.vehicle.compid} on {', '.join(emu.addresses())}; "
+        print(f"auvemu: vehicle: system {emu.vehicle.sysid}, component {emu.vehicle.compid}, on "
+              f"{', '.join(emu.addresses())}; "
               f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
         for line in banner_lines(emu, args.mission):
             print(f"auvemu: {line}", flush=True)
@@ -632,10 +633,11 @@ def _fleet_line(fleet) -> str:
     if sched.clock.paced:
         loop += f" p99 {sched.tick_period_error.percentile(99) * 1e3:.2f} ms"
     r = fleet.routing()
-    shared = ", ".join(f"{s.address} ({len(s.link.channels)})" for s in fleet.shared) or "no shared endpoint"
+    shared = ", ".join(f"{s.address} ({counted(len(s.link.channels), 'peer')})" for s in fleet.shared) \
+        or "no shared endpoint"
     failed = f"  STOPPED {','.join(fleet.failed)}" if fleet.failed else ""
     return (f"{fleet.now_s:8.1f} s  {'fleet':<10} {len(fleet)} vehicles  loop {loop}  {shared}  "
-            f"to no system {r.get('no_such_system', 0)}{failed}")
+            f"dropped {r.get('no_such_system', 0)} (to no system){failed}")
 
 
 def _run_fleet(args, real_stdout) -> int:
@@ -705,7 +707,7 @@ def _run_fleet(args, real_stdout) -> int:
         fleet.add_task(Task("status_line", 1.0 / every_s if every_s > 1 else 1, status))
         fleet.add_task(Task("console", rate_at_most(rate, 10), console))
         for v, emu in zip(plan.vehicles, fleet.vehicles):
-            print(f"auvemu: vehicle {v.name} {emu.vehicle.sysid}/{emu.vehicle.compid} on "
+            print(f"auvemu: vehicle {v.name}: system {emu.vehicle.sysid}, component {emu.vehicle.compid}, on "
                   f"{', '.join(emu.addresses())}", flush=True)
         print(f"auvemu: fleet of {len(fleet)} ({plan.source}), shared "
               f"{', '.join(s.address for s in fleet.shared) or 'none'}; "

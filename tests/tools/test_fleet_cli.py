@@ -49,14 +49,14 @@ def test_the_console_has_a_line_per_vehicle_and_names_every_text(tmp_path):
                "--mission-store", "none", "--log-dir", tmp_path / "logs")
     lines = r.stdout.splitlines()
     banner = [line for line in lines if line.startswith("auvemu: vehicle")]
-    assert [re.match(r"auvemu: vehicle (auv\d) (\d)/1 on tcp:127\.0\.0\.1:\d+, udpout:127\.0\.0\.1:9$", b).groups()
+    assert [re.match(r"auvemu: vehicle (auv\d): system (\d), component 1, on tcp:127\.0\.0\.1:\d+, udpout:127\.0\.0\.1:9$", b).groups()
             for b in banner] == [("auv1", "1"), ("auv2", "2"), ("auv3", "3")]
     assert re.search(r"^auvemu: fleet of 3 \(--vehicles 3\), shared udpout:127\.0\.0\.1:9; lockstep; Ctrl-C stops$",
                      r.stdout, re.M)
     at_ten = [line for line in lines if re.match(r" +10\.0 s  ", line)]
     assert [line.split()[2] for line in at_ten] == ["auv1", "auv2", "auv3", "fleet"]
     assert all("HEADING_HOLD disarmed" in line for line in at_ten[:3])
-    assert "3 vehicles  loop 50 Hz ok" in at_ten[3] and "to no system 0" in at_ten[3]
+    assert "3 vehicles  loop 50 Hz ok" in at_ten[3] and "(1 peer)  dropped 0 (to no system)" in at_ten[3]
     texts = [line for line in lines if re.match(r" +\d+\.\d\d s  ", line)]
     assert texts and all(re.match(r" +\d+\.\d\d s  auv[123] +(INFO|NOTICE|WARNING) ", t) for t in texts)
     assert sorted(t.split()[2] for t in texts if "nav node 40 OK" in t) == ["auv1", "auv2", "auv3"]
