@@ -618,8 +618,8 @@ def _fleet_status_line(name: str, emu) -> str:
     fw = emu.firmware
     st = fw.status
     est = st.est
-    hdg = f"{round(math.degrees(est.psi), 1) % 360:05.1f}°" if est is not None and est.valid else "  ---  "
-    sp = "  ---  " if st.setpoint_rad is None else f"{round(math.degrees(st.setpoint_rad), 1) % 360:05.1f}°"
+    hdg = _angle(est.psi if est is not None and est.valid else None)  # as the one-vehicle status line
+    sp = _angle(st.setpoint_rad)
     nodes = "nodes ok" if fw.health.all_ok else "LOST " + ",".join(n.role for n in fw.health.failing())
     peers = sum(len(link.channels) for link in emu.vehicle.links[:1]) if emu.vehicle.links else 0
     return (f"{emu.now_s:8.1f} s  {name:<10} {fw.mode.name:<12} {'ARMED' if fw.armed else 'disarmed':<8} "
