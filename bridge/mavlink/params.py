@@ -9,7 +9,8 @@
   write is refused (wrong type, out of range, NaN, read-only, does not work with the others),
   with a STATUSTEXT saying why. A name that does not exist gets no PARAM_VALUE (there is no value
   to send), only the STATUSTEXT. Refusal STATUSTEXTs go at most once a second (simulated time)
-  per reason and parameter (`MavlinkVehicle.refusal_text`); every refusal is still counted.
+  per reason and parameter (`MavlinkVehicle.refusal_text`), NaN, inf and -inf each a reason of
+  their own (not held back behind an out-of-range refusal); every refusal is still counted.
 * Accepted writes reach the firmware at its next tick (it re-reads on a change of `version`)
   and are stored atomically in the parameter file, so they survive a restart. `write` is that
   path for the vehicle's own writes too (SET_MESSAGE_INTERVAL's stream rates). A write that
@@ -141,7 +142,9 @@ class ParamService:
             try:
                 self.write(name, number, announce=False)
             except ParamError as e:
-                self._refuse(name, e.reason, str(e))
+                # NaN, inf and -inf each a reason of their own: a NaN right after an out-of-range
+                # value (or the other way round) is a different mistake, said, not held back as a repeat
+                self._refuse(name, e.reason if math.isfinite(number) else f"{e.reason} {number}", str(e))
         self.v.broadcast(self.value_message(self.params.index(name)))
 
     def write(self, name: str, value, *, announce: bool = True, pin: bool = True) -> None:

@@ -165,6 +165,32 @@ def test_refused_param_set_answers_the_old_value_and_says_why(mav_client, name, 
         assert got == pytest.approx(old[name.decode()])
 
 
+def test_a_nan_or_infinite_param_set_is_said_even_right_after_an_out_of_range_one(mav_client):
+    """Within one second (the refusal STATUSTEXT's rate limit) of an out-of-range write, NaN, inf
+    and -inf to the same parameter: each its own STATUSTEXT naming the parameter, the value and what
+    is allowed, the old value kept and answered; a repeat of one of them is still held back."""
+    c = mav_client
+    old = c.emu.params["HSM_POLE"]
+    allowed = "expected a number in [0.01, 10] rad/s"
+    sent = [(50.0, f"PARAM_SET HSM_POLE refused: 50.0 is out of range; {allowed}"),
+            (math.nan, f"PARAM_SET HSM_POLE refused: nan is not allowed; {allowed}"),
+            (math.inf, f"PARAM_SET HSM_POLE refused: inf is not allowed; {allowed}"),
+            (-math.inf, f"PARAM_SET HSM_POLE refused: -inf is not allowed; {allowed}"),
+            (math.nan, None)]  # a repeat within the second: PARAM_VALUE only
+    for value, text in sent:
+        c.mark()
+        c.mav.param_set_send(1, 1, b"HSM_POLE", value, M.MAV_PARAM_TYPE_REAL32)
+        c.step(0.1)
+        assert statustexts(c) == ([text] if text else [])
+        (v,) = [m for m in c.messages("PARAM_VALUE") if m.param_id == "HSM_POLE"]
+        assert v.param_value == pytest.approx(old) and c.emu.params["HSM_POLE"] == old
+    c.step(1.0)
+    c.mark()
+    c.mav.param_set_send(1, 1, b"HSM_POLE", math.nan, M.MAV_PARAM_TYPE_REAL32)
+    c.step(0.1)
+    assert statustexts(c) == [f"PARAM_SET HSM_POLE refused: nan is not allowed; {allowed} (and 1 more like it)"]
+
+
 def test_integer_params_set_by_value_or_bytewise(mav_client):
     """MAVSDK and QGC send INT32 byte-wise; MAVProxy sends REAL32 with the number."""
     c = mav_client
