@@ -3,8 +3,9 @@
 A *link* is one endpoint given by a pymavlink connection string. It has one or more *channels*:
 the conversations with individual peers, each with its own MAVLink parser, sequence numbers and
 signing state. `tcpin:HOST:PORT` is a real multi-client server (pymavlink's own serves one client
-and misses disconnects); `udpout:` and `udpin:`/`udp:` are plain datagram sockets; anything else
-(`tcp:`, serial ports) goes through `pymavlink.mavutil`.
+and misses disconnects); `udpout:`/`udpbcast:` and `udpin:`/`udp:` are plain datagram sockets; a
+`tcp:` client goes through `pymavlink.mavutil`. Every other string is refused, in one line naming
+the forms accepted (`FORMS`).
 
 Writes never block: a peer that cannot keep up (a full TCP send buffer in a sped-up run) loses
 what does not fit, and the drop is counted.
@@ -19,6 +20,7 @@ import socket
 from dataclasses import dataclass
 from typing import Callable
 
+from bridge.files.text import one_line, show
 from bridge.mavlink.dialect import mavlink
 
 MAX_DATAGRAM = 65535
@@ -90,11 +92,33 @@ class Channel:
             return []
 
 
-def _split_host_port(spec: str, url: str) -> tuple[str, int]:
+FORMS = ("tcpin:HOST:PORT (a server), tcp:HOST:PORT (a client), udpin:HOST:PORT or udp:HOST:PORT (listen), "
+         "udpout:HOST:PORT or udpbcast:HOST:PORT (send), PORT 0 to 65535")
+_SCHEMES = ("tcpin", "tcp", "udpin", "udp", "udpout", "udpbcast")
+
+
+def _where(url: str, where: str | None) -> str:
+    """How a message names the endpoint: `--mavlink URL`, or the caller's own words (a file and key)."""
+    if where is not None:
+        return where
+    return f"--mavlink {url if url and url.isprintable() and ' ' not in url else show(url)}"
+
+
+def _split_host_port(spec: str, url: str, where: str | None = None) -> tuple[str, int]:
+    """HOST:PORT (HOST a name, an IPv4 address or a bracketed IPv6 one; empty: 127.0.0.1)."""
+    scheme = url.partition(":")[0]
     host, sep, port = spec.rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise LinkError(f"--mavlink {url}: expected HOST:PORT after the scheme, e.g. tcpin:127.0.0.1:5760")
-    return (host.strip("[]") or "127.0.0.1"), int(port)
+    ok = sep and port.isascii() and port.isdigit() and int(port) <= 65535
+    if ok and host.startswith("["):
+        ok = host.endswith("]") and ":" in host
+        host = host[1:-1]
+    elif ok:
+        ok = host.isprintable() and not any(c in host for c in "[] /")
+    if not ok:
+        example = "5760" if scheme.startswith("tcp") else "14550"
+        raise LinkError(f"{_where(url, where)}: expected HOST:PORT after {scheme}:, PORT 0 to 65535, "
+                        f"e.g. {scheme}:127.0.0.1:{example}")
+    return (host or "127.0.0.1"), int(port)
 
 
 def _family(host: str) -> int:
@@ -123,7 +147,7 @@ class Link:
 class TcpServerLink(Link):
     """`tcpin:HOST:PORT`: accepts any number of clients; each is a channel."""
 
-    def __init__(self, url: str, host: str, port: int, sysid: int, compid: int) -> None:
+    def __init__(self, url: str, host: str, port: int, sysid: int, compid: int, where: str | None = None) -> None:
         super().__init__(url)
         self._ids = (sysid, compid)
         self.sock = socket.socket(_family(host), socket.SOCK_STREAM)
@@ -132,7 +156,7 @@ class TcpServerLink(Link):
             self.sock.bind((host, port))
         except OSError as e:
             self.sock.close()
-            raise LinkError(f"--mavlink {url}: cannot listen on {host}:{port}: {e.strerror}") from None
+            raise LinkError(f"{_where(url, where)}: cannot listen on {host}:{port}: {e.strerror}") from None
         self.sock.listen(8)
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
@@ -206,9 +230,18 @@ class TcpServerLink(Link):
 class UdpLink(Link):
     """`udpout:HOST:PORT` sends to a fixed peer; `udpin:`/`udp:` binds and answers whoever spoke."""
 
-    def __init__(self, url: str, host: str, port: int, sysid: int, compid: int, listen: bool) -> None:
+    def __init__(self, url: str, host: str, port: int, sysid: int, compid: int, listen: bool,
+                 where: str | None = None, broadcast: bool = False) -> None:
         super().__init__(url)
-        self.sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+        family = _family(host)
+        if not listen:  # the peer's name resolved once, here, not at every send of the loop
+            try:
+                family, _, _, _, peer = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+            except OSError as e:
+                raise LinkError(f"{_where(url, where)}: cannot resolve {host}: {e.strerror}") from None
+        self.sock = socket.socket(family, socket.SOCK_DGRAM)
+        if broadcast:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
         self.listen = listen
         if listen:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -216,10 +249,10 @@ class UdpLink(Link):
                 self.sock.bind((host, port))
             except OSError as e:
                 self.sock.close()
-                raise LinkError(f"--mavlink {url}: cannot bind {host}:{port}: {e.strerror}") from None
+                raise LinkError(f"{_where(url, where)}: cannot bind {host}:{port}: {e.strerror}") from None
             self._peers: list = []
         else:
-            self._peers = [(host, port)]
+            self._peers = [peer]
         self.sock.setblocking(False)
         self.channels.append(Channel(self, url, self._send, sysid, compid))
 
@@ -265,7 +298,7 @@ class UdpLink(Link):
 class MavutilLink(Link):
     """Any other pymavlink connection string (serial ports, `tcp:` clients), through mavutil."""
 
-    def __init__(self, url: str, sysid: int, compid: int) -> None:
+    def __init__(self, url: str, sysid: int, compid: int, where: str | None = None) -> None:
         super().__init__(url)
         from pymavlink import mavutil
 
@@ -273,7 +306,8 @@ class MavutilLink(Link):
             self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
                                                    dialect="all", autoreconnect=True)
         except Exception as e:  # mavutil raises many kinds for a bad device or host
-            raise LinkError(f"--mavlink {url}: cannot open: {e}") from None
+            why = e.strerror if isinstance(e, OSError) and e.strerror else one_line(str(e) or type(e).__name__)
+            raise LinkError(f"{_where(url, where)}: cannot open: {why}") from None
         self.channels.append(Channel(self, url, self._send, sysid, compid))
 
     def _send(self, data: bytes) -> None:
@@ -302,14 +336,20 @@ class MavutilLink(Link):
             pass
 
 
-def open_link(url: str, sysid: int, compid: int) -> Link:
+def open_link(url: str, sysid: int, compid: int, where: str | None = None) -> Link:
+    """Open one endpoint. `where` names it in a LinkError's message (default `--mavlink URL`):
+    a fleet file's key, say, so that a bad value is blamed on what gave it."""
     scheme, sep, rest = url.partition(":")
-    if not sep:
-        raise LinkError(f"--mavlink {url}: expected a pymavlink connection string, e.g. tcpin:127.0.0.1:5760")
+    if not sep or scheme not in _SCHEMES:
+        raise LinkError(f"{_where(url, where)}: expected a pymavlink connection string: {FORMS}")
+    host, port = _split_host_port(rest, url, where)
     if scheme == "tcpin":
-        return TcpServerLink(url, *_split_host_port(rest, url), sysid, compid)
+        return TcpServerLink(url, host, port, sysid, compid, where)
     if scheme in ("udpout", "udpbcast"):
-        return UdpLink(url, *_split_host_port(rest, url), sysid, compid, listen=False)
+        return UdpLink(url, host, port, sysid, compid, listen=False, where=where, broadcast=scheme == "udpbcast")
     if scheme in ("udpin", "udp"):
-        return UdpLink(url, *_split_host_port(rest, url), sysid, compid, listen=True)
-    return MavutilLink(url, sysid, compid)
+        return UdpLink(url, host, port, sysid, compid, listen=True, where=where)
+    if ":" in host:
+        raise LinkError(f"{_where(url, where)}: expected an IPv4 address or a host name (pymavlink's TCP client "
+                        "takes no IPv6 address), e.g. tcp:127.0.0.1:5760")
+    return MavutilLink(f"tcp:{host}:{port}", sysid, compid, where)
