@@ -118,6 +118,7 @@ class FleetPlan:
     name: str
     vehicles: tuple[VehiclePlan, ...]
     ground_station: tuple[str, ...] = (DEFAULT_GROUND_STATION,)
+    ground_station_from: str | None = None  # the file's key that gave it, for its errors (None: --mavlink)
 
     def __len__(self) -> int:
         return len(self.vehicles)
@@ -271,7 +272,8 @@ def _load_file(path: Path, config_file, overrides, base_port, ground_station) ->
                             given=frozenset(entry)))
     gs = tuple(ground_station) if ground_station is not None else (
         () if tree["ground_station"] in ("", "none") else (tree["ground_station"],))
-    return FleetPlan(src, tree["name"] or path.stem, tuple(out), gs)
+    return FleetPlan(src, tree["name"] or path.stem, tuple(out), gs,
+                     None if ground_station is not None else f"{src}: ground_station")
 
 
 _NAME_CHARS = frozenset(string.ascii_letters + string.digits + "-_.")

@@ -101,15 +101,16 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
     return Prepared(cfg, run_cfg, store, mission_store)
 
 
-def open_links(urls, sysid: int, compid: int) -> list:
+def open_links(urls, sysid: int, compid: int, where: str | None = None) -> list:
     """Open every endpoint (a connection string, or a Link already open); on a failure, close the
-    ones opened and raise (LinkError: one line naming the endpoint)."""
+    ones opened and raise (LinkError: one line naming the endpoint; `where` names it as its
+    source does, default `--mavlink URL`)."""
     from bridge.mavlink.links import Link, open_link
 
     links = []
     try:
         for url in urls:
-            links.append(url if isinstance(url, Link) else open_link(url, sysid, compid))
+            links.append(url if isinstance(url, Link) else open_link(url, sysid, compid, where))
     except Exception:
         for link in links:
             if link not in urls:

@@ -31,8 +31,8 @@ from autopilot.scheduler import FollowerClock, LockstepClock, Scheduler, Task, W
 from bridge.bus.canbus import BusSpec
 from bridge.files import fleet as fleetfile
 from bridge.files.fleet import FleetError, FleetPlan
+from bridge.files.text import show
 from bridge.harness.emulator import Emulator, open_links, prepare
-from bridge.mavlink.links import LinkError
 from bridge.mavlink.router import SharedLink
 
 MAX_BASE_RATE_HZ = 1000
@@ -91,14 +91,14 @@ class Fleet:
         own_links: list[list] = []
         try:
             for url in p.ground_station:
-                (link,) = open_links([url], preps[0].sysid, preps[0].compid)
+                where = None if p.ground_station_from is None else f"{p.ground_station_from}: {show(url)}"
+                (link,) = open_links([url], preps[0].sysid, preps[0].compid, where)
                 self.shared.append(SharedLink(link))
             for v, prep in zip(p.vehicles, preps):
                 urls = [] if v.tcp_port is None else [f"tcpin:{_host(host)}:{v.tcp_port}"]
-                try:
-                    own_links.append(open_links(urls, prep.sysid, prep.compid))
-                except LinkError as e:
-                    raise LinkError(f"{p.source}: vehicle {v.name} (sysid {v.sysid}): {e}") from None
+                # named as the vehicle's: its port is the fleet's (tcp_port, base_port), not a --mavlink
+                own_links.append(open_links(urls, prep.sysid, prep.compid,
+                                            f"{p.source}: vehicle {v.name} (sysid {v.sysid}): {urls[0]}" if urls else None))
         except Exception:
             for links in own_links:
                 for link in links:

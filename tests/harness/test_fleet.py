@@ -422,10 +422,43 @@ def test_a_port_in_use_refuses_the_fleet_and_frees_what_it_opened(tmp_path):
         s.listen(1)
         busy = s.getsockname()[1]
         f = write(tmp_path, f"vehicles:\n  - {{name: a, tcp_port: 0}}\n  - {{name: b, tcp_port: {busy}}}\n")
-        with pytest.raises(LinkError, match=rf"^{f}: vehicle b \(sysid 2\): --mavlink tcpin:127.0.0.1:{busy}: "
-                                            "cannot listen"):
+        with pytest.raises(LinkError) as info:  # the vehicle's port, not a --mavlink nobody gave
             Fleet(f, log_dir=tmp_path / "logs", ground_station=["udpin:127.0.0.1:0"])
+        assert str(info.value) == (f"{f}: vehicle b (sysid 2): tcpin:127.0.0.1:{busy}: cannot listen on "
+                                   f"127.0.0.1:{busy}: Address already in use")
     assert not (tmp_path / "logs").exists()
+
+
+def test_a_bad_ground_station_in_the_fleet_file_is_blamed_on_its_key(tmp_path):
+    """The file's `ground_station:` named as the file's key (not as a --mavlink nobody gave); a
+    --mavlink given on the command line replaces it and is named as itself. One line, exit 2."""
+    import subprocess
+    import sys
+
+    from bridge.files import fleet as fleetfile
+    from bridge.mavlink.links import FORMS, LinkError
+
+    text = (FLEETS / "trio.yaml").read_text().replace("ground_station: udpout:127.0.0.1:14550",
+                                                      "ground_station: nowhere")
+    assert "ground_station: nowhere" in text
+    f = write(tmp_path, text.replace("base_port: 5760", "base_port: 0"), "F.yaml")
+    expected = f"{f}: ground_station: 'nowhere': expected a pymavlink connection string: {FORMS}"
+    with pytest.raises(LinkError) as info:
+        Fleet(plan=fleetfile.plan(f), log_dir=tmp_path / "logs")
+    assert str(info.value) == expected
+    assert not (tmp_path / "logs").exists()
+
+    def run(*more):
+        return subprocess.run([sys.executable, "-m", "bridge.cli", "run", "--fleet", str(f), "--duration", "1",
+                               "--lockstep", "--params", "none", "--mission-store", "none", *more],
+                              capture_output=True, text=True, cwd=tmp_path, timeout=120)
+
+    r = run()
+    assert (r.returncode, r.stderr) == (2, f"auvemu: error: {expected}\n")
+    r = run("--mavlink", "udpout:127.0.0.1")
+    assert (r.returncode, r.stderr) == (2, "auvemu: error: --mavlink udpout:127.0.0.1: expected HOST:PORT after "
+                                           "udpout:, PORT 0 to 65535, e.g. udpout:127.0.0.1:14550\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["F.yaml"]  # nothing written
 
 
 def test_the_shipped_fleet_files_load():
