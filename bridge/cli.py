@@ -1107,8 +1107,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds (default: at Ctrl-C)")
     r.add_argument("--realtime-priority", type=int, metavar="N", help=PRIORITY_HELP)
     r.add_argument("--mavlink", action="append", metavar="URL",
-                   help="a pymavlink connection string (repeatable); 'default' is tcpin:127.0.0.1:5760 and "
-                        "udpout:127.0.0.1:14550 (default: those two)")
+                   help="an endpoint (repeatable): tcpin:HOST:PORT (a server), tcp:HOST:PORT (a client), "
+                        "udpin:HOST:PORT (listen), udpout:HOST:PORT or udpbcast:HOST:PORT (send); 'default' is "
+                        "tcpin:127.0.0.1:5760 and udpout:127.0.0.1:14550 (default: those two)")
     r.add_argument("--params", metavar="FILE",
                    help="parameters set from a ground station persist here, .parm (MAVProxy) or .params (QGC) "
                         "(default: ./auvemu.parm, in a fleet ./auvemu-{sysid}.parm; 'none': do not keep them)")
