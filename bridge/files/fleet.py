@@ -201,6 +201,9 @@ def _check_ports(source: str, base_port: int, n: int) -> None:
 def _load_file(path: Path, config_file, overrides, base_port, ground_station) -> FleetPlan:
     src = str(path)
     data = config.read_yaml(path)  # ConfigError: unreadable, not YAML, duplicate keys
+    for k in data:  # against every top-level key, `vehicles` too (checked on its own below)
+        if k not in FLEET_SCHEMA:
+            raise config._unknown(src, "", k, FLEET_SCHEMA)
     top = {k: v for k, v in data.items() if k != "vehicles"}
     tree = config._check_tree(top, {k: v for k, v in FLEET_SCHEMA.items() if k != "vehicles"}, src, "")
     tree = {**{k: leaf.default for k, leaf in FLEET_SCHEMA.items() if k != "vehicles"}, **tree}

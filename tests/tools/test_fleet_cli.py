@@ -99,6 +99,20 @@ def test_a_fleet_that_cannot_start_is_one_line_and_writes_nothing(tmp_path, args
     assert not list(ROOT.glob("auvemu-*.parm*"))  # the defaults would be in the current directory
 
 
+def test_a_misspelt_top_level_key_of_a_fleet_file_lists_vehicles_and_suggests_it(tmp_path):
+    """`vehicles` is a top-level key like the others: listed as allowed, and offered for a near miss."""
+    f = tmp_path / "trio.yaml"
+    text = (ROOT / "config" / "fleets" / "trio.yaml").read_text()
+    assert "\nvehicles:" in text
+    f.write_text(text.replace("\nvehicles:", "\nvehicls:"))
+    r = auvemu("run", "--fleet", f, "--duration", "1", "--lockstep", "--params", "none", "--mission-store", "none",
+               "--log-dir", tmp_path / "logs", check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == (f"auvemu: error: {f}: vehicls: unknown key (did you mean 'vehicles'?); allowed here: "
+                        "name, description, config, base_port, ground_station, vehicles\n")
+    assert not (tmp_path / "logs").exists()
+
+
 def test_per_vehicle_logs_and_plots_come_from_a_template():
     plan = fleetfile.plan(vehicles=3, bus=None)
     assert all(v.bus.in_process for v in plan.vehicles)
