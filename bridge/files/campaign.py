@@ -3,8 +3,8 @@ what every run and the whole campaign must meet. Loading one validates everythin
 case before anything runs; the engine is `bridge.tools.campaign`.
 
     name: robust_linear
-    mission: ../missions/paper_step.yaml    # a path (relative to this file), an inline mission
-                                            # mapping, or a list of them (a grid over missions)
+    mission: ../missions/paper_step.yaml    # a path (relative to this file) or a shipped mission's
+                                            # name, an inline mission mapping, or a list of them
     set: {autopilot.controller: hosmc}      # fixed overrides of every case
     vary:                                   # mission keys by their path, each with one distribution
       plant.linear.a11: {scale: [0.6, 1.4]}         # a factor on the base value
@@ -48,6 +48,7 @@ from autopilot.mission import HeadingLeg, Waypoint
 from autopilot.params import BY_YAML, ParamDef
 from bridge.files import config
 from bridge.files.config import ITEM_SCHEMAS, EVENT_SCHEMAS, SCHEMA, ConfigError, Leaf, _show, _unknown
+from bridge.files.shipped import relative_or_shipped
 from bridge.files.text import show_key
 
 MAX_SAMPLES = 1_000_000
@@ -68,8 +69,9 @@ class Special:
 CAMPAIGN_SCHEMA: dict = {
     "name": Leaf("str", "", doc="default: the file's name"),
     "description": Leaf("str", ""),
-    "mission": Special("mission", "the base mission: a path relative to this file, an inline mission mapping, or a "
-                                  "list of paths and mappings (each one a grid point, named by its name:)",
+    "mission": Special("mission", "the base mission: a path relative to this file or a shipped mission's name, an "
+                                  "inline mission mapping, or a list of them (each one a grid point, named by its "
+                                  "name:)",
                        required=True),
     "set": Special("paths", "mission keys by their path (plant.rudder.limit_deg, autopilot.controller, "
                             "items[0].heading.heading_deg, events[1].at_s), each with the value every case takes"),
@@ -383,7 +385,10 @@ def _check_bases(data: Any, source: str, base_dir: Path, fixed: dict, campaign: 
         where = f"mission[{i}]" if isinstance(data, list) else "mission"
         default_name = None
         if isinstance(entry, str):
-            mpath = base_dir / entry
+            try:  # a path relative to the campaign file, or a shipped mission's name
+                mpath = relative_or_shipped(entry, base_dir, "missions", "mission")
+            except ValueError as e:
+                raise ConfigError(f"{source}: {where}: {e}") from None
             if not mpath.is_file():
                 raise ConfigError(f"{source}: {where}: {_show(entry)}: no such mission file ({mpath})")
             layer = config.load_mission_layer(mpath)

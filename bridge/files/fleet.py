@@ -48,6 +48,7 @@ from typing import Any, Mapping
 from bridge.bus.canbus import BusSpec
 from bridge.files import config
 from bridge.files.config import SCHEMA, ConfigError, Leaf
+from bridge.files.shipped import relative_or_shipped
 from bridge.files.text import show
 
 MAX_VEHICLES = 250
@@ -243,14 +244,10 @@ def _load_file(path: Path, config_file, overrides, base_port, ground_station) ->
         files = list(base_layers)
         mission = None
         if own.get("mission"):
-            mission = str(base_dir / own["mission"])
-            if not Path(mission).exists() and Path(own["mission"]).suffix == "":  # a shipped mission's name
-                from bridge.files.shipped import path_or_shipped
-
-                try:
-                    mission = str(path_or_shipped(own["mission"], "missions", "mission"))
-                except ValueError as e:
-                    raise FleetError(f"{src}: {where}.mission: {e}") from None
+            try:  # a path relative to the fleet file, or a shipped mission's name
+                mission = str(relative_or_shipped(own["mission"], base_dir, "missions", "mission"))
+            except ValueError as e:
+                raise FleetError(f"{src}: {where}.mission: {e}") from None
             try:
                 files.append(config.load_mission_layer(mission))
             except ConfigError as e:  # the mission's own line, said as the fleet file's

@@ -322,8 +322,9 @@ def _campaign() -> dict:
 
     layer = _layer()
     mission_obj = {k: v for k, v in layer.items() if k != "$defs"}
-    one_mission = {"oneOf": [{"type": "string", "description": "a mission file, relative to this file"},
-                             {**mission_obj, "type": "object"}]}
+    by_name = {"type": "string", "description": "a mission file relative to this file, or a shipped mission's name "
+                                                "(paper_step)"}
+    one_mission = {"oneOf": [by_name, {**mission_obj, "type": "object"}]}
     pair = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
     values = {"type": "array", "minItems": 1}
     dists: dict = {}

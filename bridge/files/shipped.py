@@ -58,11 +58,29 @@ def path_or_shipped(arg: str, folder: str, what: str) -> Path:
     """A file named on the command line: the path as given, else a shipped file of `folder` by its
     name (paper_step, or paper_step.yaml), wherever auvemu is installed. Neither: ValueError, one
     line with 'did you mean' and the shipped names."""
-    import difflib
-
     p = Path(arg)
     if p.is_file():
         return p
+    return _shipped_or_refuse(arg, folder, what)
+
+
+def relative_or_shipped(value: str, base_dir: Path, folder: str, what: str) -> Path:
+    """A file that a file names (a fleet's or a campaign's `mission:`): the path relative to
+    `base_dir` (the naming file's folder) if it is there, else a shipped file of `folder` by its
+    name. Not a bare name (it has a folder), or a bare file name with a suffix that is no shipped
+    file's: the relative path, for the caller to report as missing. A bare name without a suffix
+    that is neither: ValueError, one line as path_or_shipped's."""
+    p = base_dir / value
+    if p.exists() or Path(value).name != value:
+        return p
+    if value.removesuffix(".yaml") in shipped_names(folder) or Path(value).suffix == "":
+        return _shipped_or_refuse(value, folder, what)
+    return p
+
+
+def _shipped_or_refuse(arg: str, folder: str, what: str) -> Path:
+    import difflib
+
     names = shipped_names(folder)
     name = arg.removesuffix(".yaml")
     if name in names:

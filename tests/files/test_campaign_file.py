@@ -215,6 +215,44 @@ def test_the_case_id_hashes_the_base_mission_files_content(tmp_path):
     assert len(set(a)) == 2 and not set(a) & set(b)
 
 
+def test_a_campaign_names_a_shipped_mission_by_its_name(tmp_yaml):
+    """As a fleet file and the command line do (`auvemu mission paper_step`), wherever the campaign file is."""
+    vary = "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\n"
+    by_path = load(tmp_yaml, STEP + vary)
+    for name in ("paper_step", "paper_step.yaml"):
+        by_name = load(tmp_yaml, f"mission: {name}\n" + vary)
+        assert [b.name for b in by_name.bases] == ["paper_step"]
+        assert by_name.bases[0].mapping == by_path.bases[0].mapping
+        assert [x.case_id for x in by_name.cases()] == [x.case_id for x in by_path.cases()]
+    grid = load(tmp_yaml, "mission: [paper_step, box_loop]\n" + vary)
+    assert [b.name for b in grid.bases] == ["paper_step", "box_loop"] and grid.size == 4
+
+
+def test_a_mission_beside_the_campaign_file_comes_before_a_shipped_one_of_its_name(tmp_path):
+    src = (MISSIONS / "paper_step.yaml").read_text()
+    assert "heading_deg: 2" in src
+    (tmp_path / "paper_step.yaml").write_text(src.replace("heading_deg: 2", "heading_deg: 7"))
+    (tmp_path / "c.yaml").write_text("mission: paper_step.yaml\nvary:\n  autopilot.rate_hz: {grid: [50]}\n")
+    (base,) = C.load(tmp_path / "c.yaml", METRICS).bases
+    assert base.mapping["items"][0]["heading"]["heading_deg"] == 7
+
+
+def test_an_unknown_mission_name_in_a_campaign_lists_the_shipped_missions(tmp_yaml):
+    from bridge.files.shipped import shipped_missions
+
+    shipped = ", ".join(shipped_missions())
+    assert "paper_step" in shipped
+    p = tmp_yaml("mission: paper_stp\n", "c.yaml")
+    with pytest.raises(ConfigError) as e:
+        C.load(p, METRICS)
+    assert str(e.value) == (f"{p}: mission: paper_stp: no such mission file, nor a shipped mission; "
+                            f"did you mean 'paper_step'? shipped: {shipped}")
+    p = tmp_yaml("mission: [paper_step, nosuch]\n", "c.yaml")
+    with pytest.raises(ConfigError) as e:
+        C.load(p, METRICS)
+    assert str(e.value) == f"{p}: mission[1]: nosuch: no such mission file, nor a shipped mission; shipped: {shipped}"
+
+
 def test_a_combination_that_fails_only_once_assembled_loads_and_is_left_to_its_run(tmp_yaml):
     """Each value is in range; together, two node IDs clash: that case's error, not the campaign's."""
     c = load(tmp_yaml, STEP + "vary:\n  autopilot.can.servo_node_id: {grid: [20, 30]}\n")

@@ -553,6 +553,7 @@ FLEET_CASES = {  # a fleet file's text -> whether the loader (and so the schema)
     "vehicles: [{name: a}, {name: b}]\n": True,
     "vehicles: [{name: a, sysid: 3, plant: {model: linear}, autopilot: {rate_hz: 100}}]\n": True,
     "base_port: 6000\nvehicles: [{name: a}]\n": True,
+    "vehicles: [{name: a, mission: paper_step}]\n": True,  # a shipped mission's name
     "vehicles: []\n": False,
     "name: x\n": False,  # no vehicles
     "vehicle: [{name: a}]\n": False,  # a typo at the top
@@ -598,6 +599,8 @@ CAMPAIGN_CASES = {  # a campaign file's text -> whether the loader (and so the s
     f"mission: {STEP}\nvary: {{plant.linear.b2: {{scale: {{normal: {{mean: 1, sd: 0.1}}}}}}}}\nsamples: 4\n": True,
     f"mission: {STEP}\nvary: {{autopilot.rate_hz: {{grid: [50, 100]}}}}\nsampling: random\n": True,
     f"mission: [{STEP}, {STEP}]\nrequire: [settling_time_2pct_s <= 14]\n": True,
+    "mission: paper_step\n": True,  # a shipped mission's name
+    f"mission: [box_loop, {STEP}]\n": True,
     "name: x\n": False,  # no mission
     f"mission: {STEP}\nsampels: 3\n": False,  # a typo at the top
     f"mission: {STEP}\nsamples: 0\n": False,

@@ -346,6 +346,19 @@ def test_a_bad_campaign_file_is_one_line_and_nothing_is_written(tmp_path):
     assert r.returncode == 2 and "not a campaign's results directory" in r.stderr
 
 
+def test_an_unknown_mission_name_in_a_campaign_file_is_one_line(tmp_path):
+    from bridge.files.shipped import shipped_missions
+
+    f = tmp_path / "bad.yaml"
+    f.write_text((ROOT / "config" / "campaigns" / "robust_linear.yaml").read_text()
+                 .replace("mission: ../missions/paper_step.yaml", "mission: paper_stp"))
+    r = auvemu("campaign", f, "--samples", "2", "--workers", "1", cwd=tmp_path)
+    assert r.returncode == 2 and r.stdout == "" and r.stderr == (
+        f"auvemu: error: {f}: mission: paper_stp: no such mission file, nor a shipped mission; did you mean "
+        f"'paper_step'? shipped: {', '.join(shipped_missions())}\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]
+
+
 # ---- the shipped campaigns, on a subset of their cases (the full runs: docs/campaigns.md) ----
 
 def _run_shipped(name: str, samples: int, engine, tmp_path):
