@@ -26,7 +26,7 @@ from plant.environment import Environment
 from plant.linear import LinearHull
 from plant.nps_auv2 import HYDRO_COEFFICIENTS, NpsAuv2Hull, scaled
 from plant.vehicle import PlantParams
-from bridge.files.text import TextFileError, one_line, read_utf8, show, show_key
+from bridge.files.text import TextFileError, one_line, read_utf8, show, show_key, show_path
 from bridge.files.yamlio import DuplicateKeyError, StrictLoader
 from bridge.files.mission import (
     LOCAL_MAX_M, MissionFileError, first_out_of_reach, item_from_yaml, item_to_yaml, kind_of, read_gcs_mission,
@@ -655,13 +655,34 @@ class Merged:
     events: list
 
 
+def _vehicle_path(layer: Layer, name: str) -> Path:
+    """The vehicle file a layer's `vehicle:` names (relative to the layer's file). One that cannot
+    be opened is that layer's error, naming its file, the key and the value: the file named is not
+    at fault, and may not exist."""
+    vpath = (layer.base_dir or Path.cwd()) / name
+    at = f"{layer.source}: vehicle: {show_path(name)}"
+    where = "" if str(vpath) == name else f" ({show_path(vpath)})"  # where a relative name was looked for
+    try:
+        with open(vpath, "rb"):
+            pass
+    except FileNotFoundError:
+        raise ConfigError(f"{at}: no such file{where}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{at}: is a directory{where}; expected a vehicle file (YAML)") from None
+    except OSError as e:
+        raise ConfigError(f"{at}: cannot read{where}: {e.strerror or e}") from None
+    except ValueError:  # a name with a NUL byte in it
+        raise ConfigError(f"{at}: a file name cannot hold a NUL byte") from None
+    return vpath
+
+
 def merge(layers: list[Layer]) -> Merged:
     # a vehicle file named by any layer is inserted just above the defaults
     vehicle_layers = []
     for layer in layers:
         name = layer.tree.get("vehicle")
         if name:
-            vpath = (layer.base_dir or Path.cwd()) / name
+            vpath = _vehicle_path(layer, name)
             vl = load_layer(vpath)
             given = {"vehicle": "vehicle" in vl.tree, "items": vl.items is not None, "events": vl.events is not None}
             for key in VEHICLE_EXCLUDED:

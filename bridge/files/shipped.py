@@ -54,37 +54,49 @@ def shipped_missions() -> list[str]:
     return shipped_names("missions")
 
 
+# what a file named by the folder it would be shipped in is expected to be, as messages say it
+EXPECTED = {"missions": "a mission file (.yaml, .plan or WPL)", "fleets": "a fleet file (.yaml)",
+            "campaigns": "a campaign file (.yaml)", "vehicles": "a vehicle file (.yaml)"}
+
+
 def path_or_shipped(arg: str, folder: str, what: str) -> Path:
     """A file named on the command line: the path as given, else a shipped file of `folder` by its
     name (paper_step, or paper_step.yaml), wherever auvemu is installed. Neither: ValueError, one
-    line with 'did you mean' and the shipped names."""
+    line: a directory is said to be one; anything else gets 'did you mean' and the shipped names."""
     p = Path(arg)
     if p.is_file():
         return p
-    return _shipped_or_refuse(arg, folder, what)
+    return _shipped_or_refuse(arg, folder, what, p)
 
 
 def relative_or_shipped(value: str, base_dir: Path, folder: str, what: str) -> Path:
     """A file that a file names (a fleet's or a campaign's `mission:`): the path relative to
     `base_dir` (the naming file's folder) if it is there, else a shipped file of `folder` by its
     name. Not a bare name (it has a folder), or a bare file name with a suffix that is no shipped
-    file's: the relative path, for the caller to report as missing. A bare name without a suffix
-    that is neither: ValueError, one line as path_or_shipped's."""
+    file's: the relative path, for the caller to report as missing. A directory, or a bare name
+    without a suffix that is neither: ValueError, one line as path_or_shipped's."""
     p = base_dir / value
+    if p.is_dir():
+        return _shipped_or_refuse(value, folder, what, p)
     if p.exists() or Path(value).name != value:
         return p
     if value.removesuffix(".yaml") in shipped_names(folder) or Path(value).suffix == "":
-        return _shipped_or_refuse(value, folder, what)
+        return _shipped_or_refuse(value, folder, what, p)
     return p
 
 
-def _shipped_or_refuse(arg: str, folder: str, what: str) -> Path:
+def _shipped_or_refuse(arg: str, folder: str, what: str, looked: Path) -> Path:
+    """The shipped file `arg` names; ValueError if none: `looked` (where `arg` was looked for as a
+    path) is a directory, or 'did you mean' and the shipped names."""
     import difflib
 
     names = shipped_names(folder)
     name = arg.removesuffix(".yaml")
     if name in names:
         return shipped(folder, f"{name}.yaml")
+    if looked.is_dir():
+        where = "" if looked == Path(arg) else f" ({looked})"
+        raise ValueError(f"{arg}: is a directory{where}; expected {EXPECTED.get(folder, f'a {what} file')}")
     near = difflib.get_close_matches(arg, names, n=1)
     hint = f"did you mean '{near[0]}'? " if near else ""
     raise ValueError(f"{arg}: no such {what} file, nor a shipped {what}; {hint}shipped: {', '.join(names) or 'none'}")

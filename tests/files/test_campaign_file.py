@@ -253,6 +253,23 @@ def test_an_unknown_mission_name_in_a_campaign_lists_the_shipped_missions(tmp_ya
     assert str(e.value) == f"{p}: mission[1]: nosuch: no such mission file, nor a shipped mission; shipped: {shipped}"
 
 
+def test_a_directory_for_a_base_mission_is_said_to_be_one(tmp_path):
+    (tmp_path / "c.yaml").write_text("mission: [paper_step, ../" + tmp_path.name + "]\n")
+    with pytest.raises(ConfigError) as e:
+        C.load(tmp_path / "c.yaml", METRICS)
+    assert str(e.value) == (f"{tmp_path / 'c.yaml'}: mission[1]: ../{tmp_path.name}: is a directory "
+                            f"({tmp_path / '..' / tmp_path.name}); expected a mission file (.yaml, .plan or WPL)")
+
+
+def test_a_missing_vehicle_file_of_a_base_mission_names_the_mission_file(tmp_path):
+    m = tmp_path / "m.yaml"
+    m.write_text("vehicle: nosuch.yaml\nitems: [{hold: {hold_s: 5}}]\n")
+    (tmp_path / "c.yaml").write_text("mission: m.yaml\n")
+    with pytest.raises(ConfigError) as e:
+        C.load(tmp_path / "c.yaml", METRICS)
+    assert str(e.value) == f"{m}: vehicle: nosuch.yaml: no such file ({tmp_path / 'nosuch.yaml'})"
+
+
 def test_a_combination_that_fails_only_once_assembled_loads_and_is_left_to_its_run(tmp_yaml):
     """Each value is in range; together, two node IDs clash: that case's error, not the campaign's."""
     c = load(tmp_yaml, STEP + "vary:\n  autopilot.can.servo_node_id: {grid: [20, 30]}\n")

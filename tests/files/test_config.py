@@ -139,6 +139,28 @@ def test_vehicle_file_errors_name_the_vehicle_file(tmp_path):
         config.load(mission=m)
 
 
+def test_a_vehicle_file_that_cannot_be_opened_is_the_error_of_the_file_naming_it(tmp_path):
+    """The mission's line, its `vehicle:` key and value, and where a relative name was looked for."""
+    m = tmp_path / "m.yaml"
+    m.write_text("vehicle: nosuch.yaml\n")
+    with pytest.raises(ConfigError) as e:
+        config.load(mission=m)
+    assert str(e.value) == f"{m}: vehicle: nosuch.yaml: no such file ({tmp_path / 'nosuch.yaml'})"
+    (tmp_path / "vdir").mkdir()
+    m.write_text("vehicle: vdir\n")
+    with pytest.raises(ConfigError) as e:
+        config.load(mission=m)
+    assert str(e.value) == f"{m}: vehicle: vdir: is a directory ({tmp_path / 'vdir'}); expected a vehicle file (YAML)"
+    m.write_text('vehicle: "a\\0b.yaml"\n')
+    with pytest.raises(ConfigError) as e:
+        config.load(mission=m)
+    assert str(e.value) == f"{m}: vehicle: 'a\\x00b.yaml': a file name cannot hold a NUL byte"
+    m.write_text("name: m\n")
+    with pytest.raises(ConfigError) as e:  # the command line's, and an absolute name as it is
+        config.load(config=m, overrides={"vehicle": str(tmp_path / "gone.yaml")})
+    assert str(e.value) == f"command line: vehicle: {tmp_path / 'gone.yaml'}: no such file"
+
+
 def test_command_line_overrides_are_validated():
     with pytest.raises(ConfigError, match=r"^command line: autopilot.rate_hz: 5 is out of range"):
         config.load(mission=MISSIONS / "paper_step.yaml", overrides={"autopilot.rate_hz": 5})

@@ -359,6 +359,13 @@ def test_an_unknown_mission_name_in_a_campaign_file_is_one_line(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]
 
 
+def test_a_directory_for_a_campaign_file_is_said_to_be_one(tmp_path):
+    r = auvemu("campaign", tmp_path, "--samples", "2", "--workers", "1", cwd=tmp_path)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: {tmp_path}: is a directory; expected a campaign file (.yaml)\n"
+    assert list(tmp_path.iterdir()) == []
+
+
 # ---- the shipped campaigns, on a subset of their cases (the full runs: docs/campaigns.md) ----
 
 def _run_shipped(name: str, samples: int, engine, tmp_path):

@@ -179,6 +179,24 @@ def test_missing_mission_is_a_one_line_error():
                                "did you mean 'paper_step'? shipped: box_loop,")
 
 
+def test_a_missing_vehicle_file_names_the_mission_and_its_vehicle_key(tmp_path):
+    (tmp_path / "m.yaml").write_text("name: m\nvehicle: nosuch.yaml\nitems:\n  - heading: {heading_deg: 5, hold_s: 2}\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "m.yaml"], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=300)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == "auvemu: error: m.yaml: vehicle: nosuch.yaml: no such file\n"
+
+
+def test_a_directory_for_a_mission_is_said_to_be_one(tmp_path):
+    r = auvemu("mission", tmp_path, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: {tmp_path}: is a directory; expected a mission file (.yaml, .plan or WPL)\n"
+    (tmp_path / "paper_step").mkdir()  # a shipped mission's name is the shipped mission, a directory of its name aside
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "paper_step", "--json"], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0 and json.loads(r.stdout)["mission"] == "paper_step", r.stderr
+
+
 def test_help_lists_the_commands():
     r = auvemu("--help")
     for cmd in ("mission", "compare", "bench", "params"):

@@ -113,6 +113,21 @@ def test_a_misspelt_top_level_key_of_a_fleet_file_lists_vehicles_and_suggests_it
     assert not (tmp_path / "logs").exists()
 
 
+def test_a_directory_for_a_fleet_or_a_vehicles_mission_is_said_to_be_one(tmp_path):
+    args = ("--duration", "1", "--lockstep", "--params", "none", "--mission-store", "none", "--log-dir", tmp_path / "logs")
+    r = auvemu("run", "--fleet", tmp_path, *args, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: --fleet {tmp_path}: is a directory; expected a fleet file (.yaml)\n"
+    (tmp_path / "m").mkdir()
+    f = tmp_path / "f.yaml"
+    f.write_text("vehicles:\n  - {name: a, mission: m}\n")
+    r = auvemu("run", "--fleet", f, *args, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == (f"auvemu: error: {f}: vehicles[0].mission: m: is a directory ({tmp_path / 'm'}); expected "
+                        "a mission file (.yaml, .plan or WPL)\n")
+    assert not (tmp_path / "logs").exists()
+
+
 def test_per_vehicle_logs_and_plots_come_from_a_template():
     plan = fleetfile.plan(vehicles=3, bus=None)
     assert all(v.bus.in_process for v in plan.vehicles)
