@@ -41,6 +41,8 @@ EXCEPTIONS = {
     "waypoint at 0, 0": re.compile(r"\.waypoint: latitude .* which means no position"),
 }
 ANOTHER_FILE = "vehicle: a file that is not there or not a valid vehicle"  # the message names that file
+# ... or, one that cannot be opened, the file whose `vehicle:` names it, the key and the value
+VEHICLE_NOT_THERE = r": vehicle: .+: (no such file|is a directory|cannot read|a file name cannot hold a NUL byte)"
 
 
 # ---- the files in the repository -----------------------------------------------------------------
@@ -226,7 +228,8 @@ def loader_error(kind: str, text: str, tmp: Path) -> str | None:
     except ConfigError as e:
         msg = str(e)
         assert "\n" not in msg
-        return msg if msg.startswith(str(path)) else f"{ANOTHER_FILE}: {msg}"
+        mine = msg.startswith(str(path)) and not re.match(re.escape(str(path)) + VEHICLE_NOT_THERE, msg)
+        return msg if mine else f"{ANOTHER_FILE}: {msg}"
     return None
 
 
