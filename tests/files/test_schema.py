@@ -41,6 +41,8 @@ EXCEPTIONS = {
     "waypoint at 0, 0": re.compile(r"\.waypoint: latitude .* which means no position"),
 }
 ANOTHER_FILE = "vehicle: a file that is not there or not a valid vehicle"  # the message names that file
+# ... or, one that cannot be opened, the file whose `vehicle:` names it, the key and the value
+VEHICLE_NOT_THERE = r": vehicle: .+: (no such file|is a directory|cannot read|a file name cannot hold a NUL byte)"
 
 
 # ---- the files in the repository -----------------------------------------------------------------
@@ -228,7 +230,8 @@ def loader_error(kind: str, text: str, tmp: Path) -> str | None:
     except ConfigError as e:
         msg = str(e)
         assert "\n" not in msg
-        return msg if msg.startswith(str(path)) else f"{ANOTHER_FILE}: {msg}"
+        mine = msg.startswith(str(path)) and not re.match(re.escape(str(path)) + VEHICLE_NOT_THERE, msg)
+        return msg if mine else f"{ANOTHER_FILE}: {msg}"
     return None
 
 
@@ -555,6 +558,7 @@ FLEET_CASES = {  # a fleet file's text -> whether the loader (and so the schema)
     "vehicles: [{name: a}, {name: b}]\n": True,
     "vehicles: [{name: a, sysid: 3, plant: {model: linear}, autopilot: {rate_hz: 100}}]\n": True,
     "base_port: 6000\nvehicles: [{name: a}]\n": True,
+    "vehicles: [{name: a, mission: paper_step}]\n": True,  # a shipped mission's name
     "vehicles: []\n": False,
     "name: x\n": False,  # no vehicles
     "vehicle: [{name: a}]\n": False,  # a typo at the top
@@ -600,6 +604,8 @@ CAMPAIGN_CASES = {  # a campaign file's text -> whether the loader (and so the s
     f"mission: {STEP}\nvary: {{plant.linear.b2: {{scale: {{normal: {{mean: 1, sd: 0.1}}}}}}}}\nsamples: 4\n": True,
     f"mission: {STEP}\nvary: {{autopilot.rate_hz: {{grid: [50, 100]}}}}\nsampling: random\n": True,
     f"mission: [{STEP}, {STEP}]\nrequire: [settling_time_2pct_s <= 14]\n": True,
+    "mission: paper_step\n": True,  # a shipped mission's name
+    f"mission: [box_loop, {STEP}]\n": True,
     "name: x\n": False,  # no mission
     f"mission: {STEP}\nsampels: 3\n": False,  # a typo at the top
     f"mission: {STEP}\nsamples: 0\n": False,

@@ -99,6 +99,35 @@ def test_a_fleet_that_cannot_start_is_one_line_and_writes_nothing(tmp_path, args
     assert not list(ROOT.glob("auvemu-*.parm*"))  # the defaults would be in the current directory
 
 
+def test_a_misspelt_top_level_key_of_a_fleet_file_lists_vehicles_and_suggests_it(tmp_path):
+    """`vehicles` is a top-level key like the others: listed as allowed, and offered for a near miss."""
+    f = tmp_path / "trio.yaml"
+    text = (ROOT / "config" / "fleets" / "trio.yaml").read_text()
+    assert "\nvehicles:" in text
+    f.write_text(text.replace("\nvehicles:", "\nvehicls:"))
+    r = auvemu("run", "--fleet", f, "--duration", "1", "--lockstep", "--params", "none", "--mission-store", "none",
+               "--log-dir", tmp_path / "logs", check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == (f"auvemu: error: {f}: vehicls: unknown key (did you mean 'vehicles'?); allowed here: "
+                        "name, description, config, base_port, ground_station, vehicles\n")
+    assert not (tmp_path / "logs").exists()
+
+
+def test_a_directory_for_a_fleet_or_a_vehicles_mission_is_said_to_be_one(tmp_path):
+    args = ("--duration", "1", "--lockstep", "--params", "none", "--mission-store", "none", "--log-dir", tmp_path / "logs")
+    r = auvemu("run", "--fleet", tmp_path, *args, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == f"auvemu: error: --fleet {tmp_path}: is a directory; expected a fleet file (.yaml)\n"
+    (tmp_path / "m").mkdir()
+    f = tmp_path / "f.yaml"
+    f.write_text("vehicles:\n  - {name: a, mission: m}\n")
+    r = auvemu("run", "--fleet", f, *args, check=False)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == (f"auvemu: error: {f}: vehicles[0].mission: m: is a directory ({tmp_path / 'm'}); expected "
+                        "a mission file (.yaml, .plan or WPL)\n")
+    assert not (tmp_path / "logs").exists()
+
+
 def test_per_vehicle_logs_and_plots_come_from_a_template():
     plan = fleetfile.plan(vehicles=3, bus=None)
     assert all(v.bus.in_process for v in plan.vehicles)
