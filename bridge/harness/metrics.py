@@ -46,8 +46,13 @@ WAYPOINT_KEYS = (
 )
 
 
+# what a report says besides the metrics of a leg: its hold (None: until settled), how long its clock
+# ran (its time in AUTO), and whether the end of the run cut it short (mission_status)
+LEG_STATUS_KEYS = ("hold_s", "elapsed_s", "cut_short")
+
+
 def leg_json(m: dict) -> dict:
-    return {k: m[k] for k in LEG_KEYS}
+    return {k: m[k] for k in LEG_KEYS + LEG_STATUS_KEYS if k in m}
 
 
 def _wrap_deg(x):
@@ -154,8 +159,41 @@ def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
             servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None,
         )
         m["item"] = i
+        m["hold_s"] = leg.hold_s
+        m["elapsed_s"] = len(idx) / rate_hz  # the leg's clock runs in AUTO only, one row a tick
         out.append(m)
     return out
+
+
+def _item_ran_s(cols: dict, rate_hz: float, i: int) -> float:
+    return int(np.count_nonzero(cols["item"] == i)) / rate_hz
+
+
+def mission_status(cols: dict, rate_hz: float, executor, legs: list[dict], waypoints: list[dict]) -> dict:
+    """Whether the mission started (AUTO entered, armed: the log's item column is the mission's
+    item then, -1 otherwise) and completed, and for each leg (from `mission_legs`) and waypoint
+    (from `waypoint_metrics`, in place) whether the end of the run cut it short: it began and was
+    neither left for the next item nor, for a timed item, ran its whole hold (a timed mission's
+    run ends on the tick its last hold runs out, before the executor moves past it)."""
+    started = bool(len(cols["item"]) and np.any(cols["item"] >= 0))
+    if executor is None:  # no items: nothing to complete once it started
+        return {"mission_started": started, "mission_completed": started}
+    items = executor.mission.items
+    tick = 0.5 / rate_hz
+
+    def cut_short(i: int) -> bool:
+        if i in executor.reached_s or i not in executor.started_s:
+            return False
+        hold = getattr(items[i], "hold_s", None) if i < len(items) else None
+        return hold is None or _item_ran_s(cols, rate_hz, i) < hold - tick
+
+    for m in legs:
+        m["cut_short"] = cut_short(m["item"])
+    for w in waypoints:
+        w["cut_short"] = cut_short(w["item"])
+    done = executor.finished or (executor.index == len(items) - 1 and executor.index in executor.started_s
+                                 and not cut_short(executor.index))
+    return {"mission_started": started, "mission_completed": started and done}
 
 
 def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from autopilot.params import CONTROLLERS, SWITCHING
 from bridge.files.config import SimConfig
-from bridge.harness.metrics import leg_json, mission_legs, waypoint_metrics
+from bridge.harness.metrics import leg_json, mission_legs, mission_status, waypoint_metrics
 from bridge.harness.sim import Progress, Simulation
 
 
@@ -46,6 +46,7 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
     cols = sim.recorder.columns()
     legs = mission_legs(cols, sim.rate_hz, cfg.mission.items)
     waypoints = waypoint_metrics(cols, sim.firmware.mission_executor, sim.frame)
+    status = mission_status(cols, sim.rate_hz, sim.firmware.mission_executor, legs, waypoints)
     report = {
         "mission": cfg.name,
         "controller": controller_label(sim.params),
@@ -54,6 +55,7 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
         "wall_time_s": sched.wall_time_s,
         "legs": [leg_json(m) for m in legs],
         "loop": {"rate_hz": sim.rate_hz, "ticks": sched.tick, "overruns": sched.overruns},
+        **status,
     }
     if waypoints:
         report["waypoints"] = waypoints

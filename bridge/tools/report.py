@@ -32,6 +32,29 @@ HOLD_NOTES = ("hold error: RMS of ψ − ψd over the leg's last 10 s; rudder ra
               "estimate error: RMS of the firmware's heading against the true one")
 
 
+NEVER_STARTED = ("mission never started: the vehicle was not put in AUTO (give --start, or switch to AUTO "
+                 "from a ground station)")
+
+
+def warning_lines(report: dict) -> list[str]:
+    """What makes a report's figures mean less than they seem: a mission that never started or did
+    not complete, the legs and waypoints the end of the run cut short."""
+    out = []
+    if report.get("mission_started") is False:
+        out.append(NEVER_STARTED)
+    elif report.get("mission_completed") is False:
+        out.append(f"mission not completed: the run ended at {report['sim_time_s']:.1f} s, before its last item was done")
+    for i, m in enumerate(report["legs"], 1):
+        if m.get("cut_short"):
+            hold = m.get("hold_s")
+            out.append(f"leg {i} cut short at {m['elapsed_s']:.1f} s of its {hold:g} s hold" if hold is not None
+                       else f"leg {i} cut short at {m['elapsed_s']:.1f} s, before it settled")
+    for w in report.get("waypoints") or []:
+        if w.get("cut_short"):
+            out.append(f"waypoint item {w['item']} cut short: not reached when the run ended")
+    return [f"warning     {line}" for line in out]
+
+
 def summary_lines(report: dict) -> list[str]:
     loop = report["loop"]
     rt = report["sim_time_s"] / report["wall_time_s"] if report["wall_time_s"] > 0 else math.inf
@@ -41,6 +64,7 @@ def summary_lines(report: dict) -> list[str]:
         f"controller  {report['controller']}",
         f"loop        {loop['rate_hz']} Hz, {loop['ticks']} ticks, {loop['overruns']} overruns",
         f"time        {report['sim_time_s']:.1f} s simulated in {report['wall_time_s']:.2f} s ({rt:,.0f}× real time)",
+        *warning_lines(report),
         "",
         "leg  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
     ]

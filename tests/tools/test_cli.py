@@ -16,7 +16,10 @@ LEG_KEYS = {
     "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct", "steady_state_error_deg",
     "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
+    "hold_s", "elapsed_s", "cut_short",  # what the run did with the leg (tests/harness/test_report_status.py)
 }
+REPORT_KEYS = {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
+               "mission_started", "mission_completed"}
 
 
 def auvemu(*args, check=True):
@@ -30,7 +33,7 @@ def auvemu(*args, check=True):
 def test_mission_json_is_one_object_with_the_agreed_keys():
     r = auvemu("mission", MISSIONS / "paper_step.yaml", "--json")
     report = json.loads(r.stdout)  # exactly one JSON document on stdout
-    assert set(report) == {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop"}
+    assert set(report) == REPORT_KEYS
     assert report["mission"] == "paper_step"
     assert report["controller"] == "hosmc_paper (sat)"
     assert report["plant"] == "linear"

@@ -1,0 +1,101 @@
+"""What a mission report says besides its metrics, on real lockstep runs: whether the mission
+started and completed, and which leg or waypoint the end of the run cut short (docs/missions.md,
+"What the report says about the run")."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from bridge.files import config
+from bridge.harness.runner import run_mission
+from bridge.tools.report import NEVER_STARTED, summary_lines, warning_lines
+from conftest import MISSIONS, PAPER_STEP, ROOT
+
+# `auvemu run` on no real port: MAVLink out to the discard port of loopback
+RUN = ("run", "--lockstep", "--params", "none", "--mission-store", "none", "--mavlink", "udpout:127.0.0.1:9", "--quiet")
+STATUS_KEYS = {"mission_started", "mission_completed"}
+LEG_STATUS_KEYS = {"hold_s", "elapsed_s", "cut_short"}
+
+
+def auvemu(*args) -> subprocess.CompletedProcess:
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", *map(str, args)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
+def test_a_run_without_start_says_the_mission_never_started():
+    """No --start: the vehicle stays disarmed in HEADING_HOLD; the report says the mission never
+    ran instead of listing seven unreached waypoints as if it had failed."""
+    r = auvemu(*RUN, "--mission", "lawnmower", "--duration", "60", "--json")
+    report = json.loads(r.stdout)
+    assert report["mission_started"] is False and report["mission_completed"] is False
+    assert report["legs"] == [] and len(report["waypoints"]) == 7
+    assert not any(w["reached"] or w["cut_short"] for w in report["waypoints"])  # none began
+    assert warning_lines(report) == [f"warning     {NEVER_STARTED}"]
+    text = auvemu(*RUN, "--mission", "lawnmower", "--duration", "60").stdout
+    assert ("warning     mission never started: the vehicle was not put in AUTO (give --start, or switch to AUTO "
+            "from a ground station)\n") in text
+    assert "cut short" not in text
+
+
+def test_a_run_that_ends_inside_a_hold_says_the_leg_was_cut_short():
+    """--start --duration 20 on the paper's 60 s hold: the leg ran 20 s of it."""
+    r = auvemu(*RUN, "--mission", PAPER_STEP, "--start", "--duration", "20", "--json")
+    report = json.loads(r.stdout)
+    assert report["mission_started"] is True and report["mission_completed"] is False
+    (leg,) = report["legs"]
+    assert leg["cut_short"] is True and leg["hold_s"] == 60.0 and leg["elapsed_s"] == pytest.approx(20.0)
+    assert leg["settling_time_2pct_s"] is not None  # it did settle: the metrics stay, the flag says what they cover
+    lines = summary_lines(report)
+    assert "warning     leg 1 cut short at 20.0 s of its 60 s hold" in lines
+    assert "warning     mission not completed: the run ended at 20.0 s, before its last item was done" in lines
+    text = auvemu(*RUN, "--mission", PAPER_STEP, "--start", "--duration", "20").stdout
+    assert "warning     leg 1 cut short at 20.0 s of its 60 s hold\n" in text
+
+
+def test_a_mission_cut_by_max_duration_marks_the_waypoint_in_progress():
+    cfg = config.load(mission=MISSIONS / "lawnmower.yaml", overrides={"max_duration_s": 100})
+    run = run_mission(cfg)
+    assert not run.finished
+    wps = run.report["waypoints"]
+    assert [w["cut_short"] for w in wps] == [True] + [False] * 6  # the first line is 250 m: not done in 100 s
+    assert not wps[0]["reached"]
+    assert run.report["mission_completed"] is False
+    assert "warning     waypoint item 0 cut short: not reached when the run ended" in summary_lines(run.report)
+
+
+def test_a_leg_until_settled_cut_short_says_so():
+    cfg = config.load(overrides={"plant.model": "linear", "max_duration_s": 3,
+                                 "items": [{"heading": {"heading_deg": 30}}]})
+    report = run_mission(cfg).report
+    (leg,) = report["legs"]
+    assert leg["cut_short"] is True and leg["hold_s"] is None and leg["elapsed_s"] == pytest.approx(3.0)
+    assert "warning     leg 1 cut short at 3.0 s, before it settled" in summary_lines(report)
+
+
+def test_a_complete_mission_reports_as_before_with_the_new_keys():
+    """`auvemu mission` always starts the mission. The paper's step ends on the tick its 60 s hold
+    runs out, before the executor moves past it: complete, not cut short. The metrics are those of
+    the report before these keys were added (measured on the same seed: paper_step.yaml)."""
+    report = run_mission(config.load(mission=PAPER_STEP)).report
+    assert set(report) == {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
+                           *STATUS_KEYS} | ({"diverged", "divergence"} & set(report))
+    assert report["mission_started"] is True and report["mission_completed"] is True
+    (leg,) = report["legs"]
+    assert leg["cut_short"] is False and leg["hold_s"] == 60.0 and leg["elapsed_s"] == pytest.approx(60.0)
+    assert leg["settling_time_2pct_s"] == 15.15 and leg["settling_time_5pct_s"] == 12.27
+    assert leg["rudder_max_deg"] == pytest.approx(1.7115993986983424, rel=1e-12)
+    assert leg["rudder_total_variation_deg"] == pytest.approx(3.572290242458491, rel=1e-12)
+    assert warning_lines(report) == []
+
+
+def test_waypoints_of_a_complete_mission_are_not_cut_short():
+    report = run_mission(config.load(mission=MISSIONS / "transit_current.yaml")).report
+    assert report["mission_completed"] is True
+    assert all(w["reached"] and w["cut_short"] is False for w in report["waypoints"])
+    assert not any(line.startswith("warning") for line in summary_lines(report))
