@@ -156,16 +156,41 @@ def plot_run(path: str | Path, cols: dict, title: str, waypoints: list[dict] | N
     """The quantities of the paper's Figures 5–9 against time, in one PNG; with waypoints, the
     north/east track with the waypoints and their acceptance circles beside them."""
     plt = _pyplot()
+    fig = run_figure(plt, cols, title, waypoints, start)
+    _save(fig, path)
+    plt.close(fig)
+
+
+def estimate_like_truth(heading_deg, est_heading_deg):
+    """The estimated heading on the true heading's convention. The log's true heading is the
+    plant's, continuous (a vehicle that turns past 180° reads 190°), the estimate is the firmware's,
+    wrapped to ±180°: drawn as they are, the estimate would drop by 360° where the truth crosses
+    180°. Each estimate is moved by whole turns to within 180° of the truth (as the log's setpoint
+    is); NaN (no estimate yet) stays NaN."""
+    import numpy as np
+
+    truth = np.asarray(heading_deg, dtype=float)
+    est = np.asarray(est_heading_deg, dtype=float)
+    return truth + (est - truth + 180.0) % 360.0 - 180.0
+
+
+def run_figure(plt, cols: dict, title: str, waypoints: list[dict] | None = None,
+               start: tuple[float, float] | None = None):
+    """plot_run's figure: sway, yaw rate, heading, (with an estimate) the estimate's error, the
+    sliding surface and the rudder, against time; the track beside them with waypoints."""
     t = cols["t_s"]
+    with_estimate = "est_heading_deg" in cols and _estimate_error(cols) is not None
+    rows = 6 if with_estimate else 5
     if waypoints:
-        fig = plt.figure(figsize=(16, 11))
-        grid = fig.add_gridspec(5, 2, width_ratios=(1.1, 1.0))
-        ax = [fig.add_subplot(grid[i, 0]) for i in range(5)]
+        fig = plt.figure(figsize=(16, 11 + 1.6 * (rows - 5)))
+        grid = fig.add_gridspec(rows, 2, width_ratios=(1.1, 1.0))
+        ax = [fig.add_subplot(grid[i, 0]) for i in range(rows)]
         for a in ax[1:]:
             a.sharex(ax[0])
         _track(fig.add_subplot(grid[:, 1]), cols, waypoints, start)
     else:
-        fig, ax = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
+        fig, ax = plt.subplots(rows, 1, figsize=(9, 11 + 1.6 * (rows - 5)), sharex=True)
+        ax = list(ax)
     ax[0].plot(t, cols["sway_mps"], color="tab:blue")
     ax[0].set_ylabel("sway v [m/s]")
     ax[0].set_title(f"{title}\n(paper Fig. 5–9: sway, yaw rate, heading, sliding surface, rudder)", fontsize=10)
@@ -176,41 +201,44 @@ def plot_run(path: str | Path, cols: dict, title: str, waypoints: list[dict] | N
     ax[1].set_ylabel("yaw rate r [°/s]")
     ax[2].plot(t, cols["heading_deg"], label="heading ψ (truth)", color="tab:blue")
     if "est_heading_deg" in cols:
-        ax[2].plot(t, cols["est_heading_deg"], label="estimate ψ̂", color="tab:purple", lw=0.8, alpha=0.8)
-        _estimate_inset(ax[2], t, cols)
+        ax[2].plot(t, estimate_like_truth(cols["heading_deg"], cols["est_heading_deg"]), label="estimate ψ̂",
+                   color="tab:purple", lw=0.8, alpha=0.8)
     ax[2].plot(t, cols["setpoint_deg"], "--", label="setpoint ψd", color="tab:red")
     ax[2].plot(t, cols["heading_ref_deg"], ":", label="controller reference", color="tab:green")
     ax[2].set_ylabel("heading [°]")
-    ax[2].legend(loc="lower right", fontsize=8)
-    ax[3].plot(t, cols["s"], label="s", color="tab:blue")
-    ax[3].plot(t, cols["s_c"], label="s_c = ṡ + βs", color="tab:orange", alpha=0.7)
-    ax[3].set_ylabel("sliding surface")
-    ax[3].legend(loc="upper right", fontsize=8)
-    ax[4].plot(t, cols["rudder_cmd_deg"], label="command", color="tab:blue", lw=0.8)
-    ax[4].plot(t, cols["rudder_deg"], label="rudder angle", color="tab:orange", lw=0.8, alpha=0.8)
-    ax[4].set_ylabel("rudder δ [°]")
-    ax[4].set_xlabel("time [s]")
-    ax[4].legend(loc="upper right", fontsize=8)
+    ax[2].legend(loc="best", fontsize=8)
+    rest = ax[3:]
+    if with_estimate:
+        # the estimate's error, on its own axis: on the heading's it is a hair's width
+        rest[0].plot(t, _estimate_error(cols), color="tab:purple", lw=0.6)
+        rest[0].axhline(0.0, color="grey", lw=0.5)
+        rest[0].set_ylabel("estimate − truth [°]")
+        rest = rest[1:]
+    rest[0].plot(t, cols["s"], label="s", color="tab:blue")
+    rest[0].plot(t, cols["s_c"], label="s_c = ṡ + βs", color="tab:orange", alpha=0.7)
+    rest[0].set_ylabel("sliding surface")
+    rest[0].legend(loc="upper right", fontsize=8)
+    rest[1].plot(t, cols["rudder_cmd_deg"], label="command", color="tab:blue", lw=0.8)
+    rest[1].plot(t, cols["rudder_deg"], label="rudder angle", color="tab:orange", lw=0.8, alpha=0.8)
+    rest[1].set_ylabel("rudder δ [°]")
+    rest[1].set_xlabel("time [s]")
+    rest[1].legend(loc="upper right", fontsize=8)
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    return fig
 
 
-def _estimate_inset(ax, t, cols: dict) -> None:
-    """The estimate's error against the truth, magnified: on the heading axis it is a hair's width."""
+def _estimate_error(cols: dict):
+    """The estimate's heading error against the truth, wrapped to ±180°; None if there is no
+    estimate (all NaN) or it is the truth itself (nothing to draw)."""
     import numpy as np
 
-    err = (np.asarray(cols["est_heading_deg"]) - np.asarray(cols["heading_deg"]) + 180.0) % 360.0 - 180.0
+    err = (np.asarray(cols["est_heading_deg"], dtype=float) - np.asarray(cols["heading_deg"], dtype=float)
+           + 180.0) % 360.0 - 180.0
     if not np.any(np.isfinite(err)) or np.nanmax(np.abs(err)) == 0.0:
-        return
-    inset = ax.inset_axes([0.3, 0.12, 0.36, 0.36])
-    inset.plot(t, err, color="tab:purple", lw=0.6)
-    inset.axhline(0.0, color="grey", lw=0.5)
-    inset.set_title("estimate − truth [°]", fontsize=7)
-    inset.tick_params(labelsize=6)
-    inset.grid(alpha=0.3)
+        return None
+    return err
 
 
 def _track(ax, cols: dict, waypoints: list[dict], start: tuple[float, float] | None) -> None:
