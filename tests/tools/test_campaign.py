@@ -105,7 +105,12 @@ def test_a_worst_case_is_a_standalone_mission_that_reproduces_its_row_exactly(sm
     m = auvemu("mission", worst["file"], "--json", cwd=tmp_path / "out.parquet" / "_worst")
     assert m.returncode == 0, m.stderr
     leg = json.loads(m.stdout)["legs"][0]
-    for k, v in leg.items():
+    from bridge.harness.metrics import LEG_KEYS, LEG_STATUS_KEYS
+
+    # every metric is a column; what the run did with the leg (hold, elapsed, cut short) is not
+    assert set(leg) == set(LEG_KEYS) | set(LEG_STATUS_KEYS)
+    for k in LEG_KEYS:
+        v = leg[k]
         assert row[f"leg1.{k}"] == (float("inf") if v is None and k.startswith("settling") else v), k
     # and in-process, from the file
     run = run_mission(config.load(mission=worst["file"]))
