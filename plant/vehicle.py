@@ -45,6 +45,31 @@ class Hull(Protocol):
 HullModel = Union[LinearHull, NpsAuv2Hull]
 
 
+# Beyond these the simulation has diverged: no state of the vehicle is this, whatever its model
+# (a destabilising coefficient, a blown-up integration). The NPS AUV II, 5.3 m long, cruises at
+# 1.8 m/s and tops out near 2.5 m/s; at full rudder (30°) it turns at about 14°/s (the linear
+# model's steady turn, eq. 19: r = 0.24 rad/s with v = 1.06 m/s). A yaw rate of 180°/s is a half
+# turn a second, thirteen times that; 20 m/s through the water, ahead or sideways, is eight times
+# its top speed. Real runs, faults and currents included, stay an order of magnitude inside both.
+DIVERGED_YAW_RATE_RADPS = math.pi  # 180°/s
+DIVERGED_SPEED_MPS = 20.0
+
+
+def diverged(state: "PlantState") -> tuple[str, float, float] | None:
+    """(name, value, bound) of the first state beyond what the vehicle can do (the bound inf for
+    a state that is only required to be finite, e.g. the position); None while every state is
+    plausible. SI units, as the state's."""
+    for name, value, bound in (("yaw_rate_radps", state.r, DIVERGED_YAW_RATE_RADPS),
+                               ("sway_mps", state.v, DIVERGED_SPEED_MPS), ("surge_mps", state.u, DIVERGED_SPEED_MPS)):
+        if not abs(value) <= bound:  # NaN too
+            return name, value, bound
+    for name, value in (("heading_rad", state.psi), ("north_m", state.north_m), ("east_m", state.east_m),
+                        ("rudder_rad", state.rudder), ("prop_radps", state.prop)):
+        if not math.isfinite(value):
+            return name, value, math.inf
+    return None
+
+
 class PlantState(NamedTuple):
     u: float
     v: float

@@ -235,3 +235,29 @@ def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
             entry["time_to_reach_s"] = executor.reached_s[i] - executor.started_s[i]
         out.append(entry)
     return out
+
+
+# a waypoint's figures that describe the track (its reaching, if before, is a fact of the run)
+WAYPOINT_TRACK_KEYS = ("cross_track_error_rms_m", "cross_track_error_max_m", "cross_track_error_rms_on_line_m")
+
+
+def null_diverged(cols: dict, rate_hz: float, divergence: dict | None, legs: list[dict], waypoints: list[dict]) -> None:
+    """After the plant diverged (PlantBoard.diverged) the log holds no vehicle: the metrics of the
+    leg or waypoint in progress then, and of any after it, become None (in place); the items
+    done before keep theirs. An item is in progress if it has a row of the tick the divergence
+    came in (the plant stops there, so that tick is the log's last of it) or later."""
+    if divergence is None:
+        return
+    since = divergence["t_s"] - 1.0 / rate_hz - 1e-9
+    t = cols["t_s"]
+
+    def reached_it(i: int) -> bool:
+        rows = t[cols["item"] == i]
+        return bool(len(rows)) and float(rows[-1]) >= since
+
+    for m in legs:
+        if reached_it(m["item"]):
+            m.update({k: None for k in LEG_KEYS if k != "heading_deg"})
+    for w in waypoints:
+        if reached_it(w["item"]):
+            w.update({k: None for k in WAYPOINT_TRACK_KEYS})

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from autopilot.params import CONTROLLERS, SWITCHING
 from bridge.files.config import SimConfig
-from bridge.harness.metrics import leg_json, mission_legs, mission_status, waypoint_metrics
+from bridge.harness.metrics import leg_json, mission_legs, mission_status, null_diverged, waypoint_metrics
 from bridge.harness.sim import Progress, Simulation
 
 
@@ -47,6 +47,8 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
     legs = mission_legs(cols, sim.rate_hz, cfg.mission.items)
     waypoints = waypoint_metrics(cols, sim.firmware.mission_executor, sim.frame)
     status = mission_status(cols, sim.rate_hz, sim.firmware.mission_executor, legs, waypoints)
+    divergence = sim.board.diverged
+    null_diverged(cols, sim.rate_hz, divergence, legs, waypoints)
     report = {
         "mission": cfg.name,
         "controller": controller_label(sim.params),
@@ -56,6 +58,8 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
         "legs": [leg_json(m) for m in legs],
         "loop": {"rate_hz": sim.rate_hz, "ticks": sched.tick, "overruns": sched.overruns},
         **status,
+        "diverged": divergence is not None,
+        "divergence": None if divergence is None else dict(divergence),
     }
     if waypoints:
         report["waypoints"] = waypoints

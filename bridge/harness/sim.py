@@ -44,7 +44,7 @@ from bridge.bus.nodes import EscNode, NavNode, Normals, ServoNode
 from bridge.bus.services import board_services
 from bridge.files.runlog import LOG_COLUMNS
 from plant.environment import Environment
-from plant.vehicle import PlantInputs, PlantState, initial_state, step
+from plant.vehicle import PlantInputs, PlantState, diverged, initial_state, step
 
 FIRMWARE_RX = {ActuatorStatus, EscStatus, GlobalNavigationSolution, NodeStatus}
 BOARD_RX = {ArrayCommand, RawCommand, NodeStatus}
@@ -105,6 +105,10 @@ class PlantBoard:
         else:
             self.esc_divisor = int(round(rate_hz / cfg.esc_status_rate_hz))
         self.services = board_services(self)  # GetNodeInfo, RestartNode, param GetSet/ExecuteOpcode
+        # the first state beyond what the vehicle can do (plant.vehicle.diverged), when it came: the
+        # plant stops there; on_diverged, if set, hears it once (a mission run stops)
+        self.diverged: dict | None = None
+        self.on_diverged = None
 
     def tasks(self) -> tuple[list[Task], list[Task]]:
         """(before the firmware, after the firmware)"""
@@ -152,6 +156,8 @@ class PlantBoard:
                 self.esc.on_raw_command(m, rx.source_node_id)
 
     def _physics(self, now_s: float) -> None:
+        if self.diverged is not None:
+            return  # held at the first implausible state: integrated on it would overflow the sensors
         inputs = PlantInputs(self.servo.command_rad, self.esc.command_radps, self.rudder_stuck_rad)
         n = self.cfg.substeps
         h = self.dt / n
@@ -159,6 +165,13 @@ class PlantBoard:
         for _ in range(n):
             s = step(s, inputs, self.plant, self.env, h)
         self.state = s
+        why = diverged(s)
+        if why is not None:
+            name, value, bound = why
+            self.diverged = {"t_s": now_s + self.dt, "state": name,
+                             "value": value if math.isfinite(value) else None, "limit": bound if math.isfinite(bound) else None}
+            if self.on_diverged is not None:
+                self.on_diverged()
 
     def apply_event(self, kind: str, value) -> None:
         if kind == "current":
@@ -345,6 +358,7 @@ class Simulation:
         (waypoints, legs that end when settled) until it finishes, at most max_duration_s.
         Returns whether the mission finished. `progress`: see `run_scheduler`."""
         self.start_mission()
+        self.board.on_diverged = self.scheduler.request_stop  # nothing after it is the vehicle's
         duration = self.cfg.duration_s if self.cfg.duration_s is not None else self.cfg.mission_duration_s
         if duration is not None:
             run_scheduler(self.scheduler, duration, progress)

@@ -26,6 +26,15 @@ def _opt(x, digits: int, unit: str) -> str:
     return "-" if x is None else f"{x:.{digits}f}{unit}"
 
 
+def _signed_opt(x, digits: int) -> str:
+    """signed(x) with its degree sign; "-" for a metric the report has not (None: a diverged leg)."""
+    return "-" if x is None else signed(x, digits) + "°"
+
+
+def _pct(share) -> str:
+    return "-" if share is None else f"{100 * share:.2f} %"
+
+
 LEG_NOTES = ("settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
              "leg's last 10 s; HF share: the rudder's power above 1 Hz")
 HOLD_NOTES = ("hold error: RMS of ψ − ψd over the leg's last 10 s; rudder rate: RMS of the servo's rate; "
@@ -36,10 +45,20 @@ NEVER_STARTED = ("mission never started: the vehicle was not put in AUTO (give -
                  "from a ground station)")
 
 
+def divergence_text(div: dict) -> str:
+    """A report's `divergence` in words."""
+    value = "not finite" if div["value"] is None else f"{div['value']:.4g}"
+    bound = "" if div["limit"] is None else f" (beyond ±{div['limit']:g}: no vehicle does this)"
+    return f"the simulation diverged at {div['t_s']:.2f} s: {div['state']} {value}{bound}"
+
+
 def warning_lines(report: dict) -> list[str]:
     """What makes a report's figures mean less than they seem: a mission that never started or did
     not complete, the legs and waypoints the end of the run cut short."""
     out = []
+    if report.get("divergence"):
+        out.append(divergence_text(report["divergence"]) + "; the plant stopped there and the metrics of what "
+                   "ran then are null")
     if report.get("mission_started") is False:
         out.append(NEVER_STARTED)
     elif report.get("mission_completed") is False:
@@ -74,8 +93,8 @@ def summary_lines(report: dict) -> list[str]:
         lines.append(
             f"{i:>3}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
             f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {fmt(m['overshoot_pct'], ' %', 2):>9}  "
-            f"{signed(m['steady_state_error_deg'], 4):>8}°  {m['rudder_total_variation_deg']:>8.2f}°  "
-            f"{m['rudder_max_deg']:>9.2f}°  {100 * m['rudder_hf_power_share']:>6.2f} %"
+            f"{_signed_opt(m['steady_state_error_deg'], 4):>9}  {_opt(m['rudder_total_variation_deg'], 2, '°'):>9}  "
+            f"{_opt(m['rudder_max_deg'], 2, '°'):>10}  {_pct(m['rudder_hf_power_share']):>8}"
         )
     if not report["legs"]:
         lines.append("  (no heading legs)")
@@ -117,8 +136,8 @@ def compare_lines(runs, sensors: str = "mission") -> list[str]:
             fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
             lines.append(f"{r.report['controller']:<19} {i:>3} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
                          f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
-                         f"{signed(m['steady_state_error_deg'], 4):>8}° {m['rudder_total_variation_deg']:>10.2f}° "
-                         f"{m['rudder_max_deg']:>9.2f}° {100 * m['rudder_hf_power_share']:>6.2f} %")
+                         f"{_signed_opt(m['steady_state_error_deg'], 4):>9} {_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
+                         f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
     lines += ["", f"{'controller':<19} {'leg':>3} {'hold error RMS':>15} {'rudder rate RMS':>16} "
                   f"{'estimate error RMS':>19}"]
     for r in runs:

@@ -213,7 +213,7 @@ def test_a_mission_report_has_waypoints_in_json(tmp_path):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop", "waypoints",
-            "mission_started", "mission_completed"} == set(out)
+            "mission_started", "mission_completed", "diverged", "divergence"} == set(out)
     for w in out["waypoints"]:
         assert {"cross_track_error_rms_m", "cross_track_error_max_m", "time_to_reach_s"} <= set(w)
     assert png.read_bytes()[:4] == b"\x89PNG"

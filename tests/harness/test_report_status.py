@@ -84,7 +84,8 @@ def test_a_complete_mission_reports_as_before_with_the_new_keys():
     the report before these keys were added (measured on the same seed: paper_step.yaml)."""
     report = run_mission(config.load(mission=PAPER_STEP)).report
     assert set(report) == {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
-                           *STATUS_KEYS} | ({"diverged", "divergence"} & set(report))
+                           *STATUS_KEYS, "diverged", "divergence"}
+    assert report["diverged"] is False and report["divergence"] is None
     assert report["mission_started"] is True and report["mission_completed"] is True
     (leg,) = report["legs"]
     assert leg["cut_short"] is False and leg["hold_s"] == 60.0 and leg["elapsed_s"] == pytest.approx(60.0)

@@ -19,7 +19,7 @@ LEG_KEYS = {
     "hold_s", "elapsed_s", "cut_short",  # what the run did with the leg (tests/harness/test_report_status.py)
 }
 REPORT_KEYS = {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
-               "mission_started", "mission_completed"}
+               "mission_started", "mission_completed", "diverged", "divergence"}
 
 
 def auvemu(*args, check=True):

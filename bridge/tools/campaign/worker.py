@@ -4,7 +4,8 @@ A worker (a Dask worker process, local or on a cluster) imports this module once
 with `run_case`. The case arrives as one stand-alone mission mapping; it is validated and assembled
 as `auvemu mission` does with a file (a combination that fails only once assembled is this case's
 error, status `invalid`), run in lockstep on the bus it names (the campaign's default: memory), and
-its report returned: every leg and waypoint metric, the run's figures, and a heading trace.
+its report returned: every leg and waypoint metric, the run's figures, and a heading trace. A run
+whose plant diverged (bridge.harness.runner's report) has status `diverged`, its metrics null.
 
 The per-run timeout is a watchdog thread: at the deadline it raises CaseTimeout in the thread that
 runs the case (the simulation is Python, so it stops at its next bytecode); if that thread is stuck
@@ -26,7 +27,7 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-STATUSES = ("ok", "invalid", "error", "timeout", "crashed")
+STATUSES = ("ok", "invalid", "error", "timeout", "crashed", "diverged")
 TRACE_DT_S = 0.1  # heading traces at 10 Hz ...
 TRACE_MAX_POINTS = 2000  # ... or coarser, for long missions
 KILL_GRACE_S = 5.0  # after the timeout, how long a case stuck in C code gets before its worker is ended
@@ -63,6 +64,10 @@ def run_case(task: dict) -> dict:
         with _watchdog(task["timeout_s"], client, [METADATA_KEY, task["identity"], task["case_id"]]):
             run = _run(task)
         out.update(result_of(run))
+        if run.report.get("divergence"):  # its metrics are null: it fails the campaign as a run that did not finish
+            from bridge.tools.report import divergence_text
+
+            out.update(status="diverged", error=divergence_text(run.report["divergence"]))
     except CaseTimeout:
         out.update(status="timeout", error=f"stopped after the per-run timeout of {task['timeout_s']:g} s")
     except _Invalid as e:
