@@ -222,8 +222,8 @@ def cmd_mission(args) -> int:
         print(json.dumps(run.report, allow_nan=False))
     else:
         print("\n".join(summary_lines(run.report)))
-        if not run.finished:
-            print(f"mission     NOT finished: stopped at max_duration_s ({cfg.max_duration_s:g} s)")
+        if not run.finished and not run.report.get("diverged"):  # why the report's "not completed" line
+            print(f"mission     stopped by its max_duration_s ({cfg.max_duration_s:g} s)")
         for label, path in (("log", args.log), ("plot", args.plot), ("CAN log", args.can_log)):
             if path:
                 print(f"{label:<11} {path}")

@@ -245,6 +245,7 @@ class Emulator:
         self.sim.scheduler.insert_after("log", mav_out)
         self.sim.scheduler.add(Task("log_watch", 1, self._watch_logs))
         self.sim.scheduler.add(Task("loop_watch", 1, self._watch_loop))
+        self.sim.board.on_diverged = self._plant_diverged  # the vehicle stays up for its ground station
         self._loop_seen = (0, 0)  # (overruns, late ticks) already reported
         self._loop_said_s = -1e9
         if start_mission:
@@ -260,6 +261,15 @@ class Emulator:
             if path not in self._log_reported:
                 self._log_reported.add(path)
                 self.firmware.event(now_s, "error", f"Logging stopped: {path}: {reason}")
+
+    def _plant_diverged(self) -> None:
+        """The simulated vehicle reached a state no vehicle can (plant.vehicle.diverged): said once to
+        the ground station and the console; the plant is held there (PlantBoard._physics)."""
+        d = self.sim.board.diverged
+        value = "not finite" if d["value"] is None else f"{d['value']:.4g}"
+        limit = f" (beyond ±{d['limit']:g})" if d["limit"] is not None else ""
+        self.firmware.event(d["t_s"], "critical", f"Simulation diverged at {d['t_s']:.2f} s: {d['state']} {value}"
+                                                  f"{limit}; the plant is held there (check the model's coefficients)")
 
     LOOP_REPORT_EVERY_S = 10.0
 

@@ -92,3 +92,29 @@ def test_a_real_vehicle_stays_far_inside_the_bounds():
     assert np.max(np.abs(cols["yaw_rate_dps"])) < math.degrees(DIVERGED_YAW_RATE_RADPS) / 5
     assert np.max(np.abs(cols["sway_mps"])) < DIVERGED_SPEED_MPS / 5
     assert np.max(np.abs(cols["rudder_deg"])) > 15  # it did turn hard
+
+
+def test_a_vehicle_whose_plant_diverges_stays_up_and_tells_its_ground_station():
+    """`auvemu run` with a destabilising coefficient: the plant is held at its last plausible
+    state, the firmware and MAVLink go on, and a CRITICAL STATUSTEXT says what happened, once."""
+    from bridge.api import Emulator
+    from bridge.harness.fixtures import MavClient
+
+    with Emulator(overrides={"plant.model": "linear", "plant.linear.a11": -5 * NOMINAL_A11,
+                             "items": [{"heading": {"heading_deg": 2, "hold_s": 60}}]},
+                  mavlink=["tcpin:127.0.0.1:0"], params_file=None, start_mission=True) as emu:
+        c = MavClient(emu)
+        c.wait("HEARTBEAT")
+        c.step(60.0)
+        d = emu.sim.board.diverged
+        assert d is not None and 0 < d["t_s"] < 60
+        said = (f"Simulation diverged at {d['t_s']:.2f} s: {d['state']} {d['value']:.4g} (beyond "
+                f"±{d['limit']:g}); the plant is held there (check the model's coefficients)")
+        assert [e.text for e in emu.firmware.events.since(0) if e.text.startswith("Simulation")] == [said]
+        # STATUSTEXT is ASCII: the vehicle spells ± as +/-
+        assert [t for t in c.texts() if t.startswith("Simulation diverged")] == [said.replace("±", "+/-")]
+        held = emu.sim.board.state
+        c.mark()
+        c.step(2.0)  # the loop goes on, the vehicle answers; the plant stays where it stopped
+        assert emu.sim.board.state == held and emu.now_s == pytest.approx(62.0, abs=0.05)
+        assert len(c.messages("HEARTBEAT")) >= 2
