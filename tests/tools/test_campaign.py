@@ -123,7 +123,7 @@ def test_one_worker_gives_the_rows_of_two(small, tmp_path):
     assert r.returncode == 0, r.stderr
     store = ResultStore.existing(tmp_path / "one.parquet")
     assert stable(store.read()) == stable(rows)
-    assert "6 runs in" in r.stdout and "on 1 workers" in r.stdout and "verdict    PASS" in r.stdout
+    assert "6 runs in" in r.stdout and "on 1 worker, " in r.stdout and "verdict    PASS" in r.stdout
 
 
 def _dask(*args, cwd):
