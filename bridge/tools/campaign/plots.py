@@ -69,9 +69,15 @@ def _grid(n: int, ncols: int = 4, size: tuple[float, float] = (4.2, 3.2)):
     return plt, fig, list(axes.flat[:n])
 
 
-def _tight(fig, lines: int = 1) -> None:
-    """tight_layout below a suptitle of `lines` lines."""
+def _finish(plt, fig, path: Path, title: str, **title_kw) -> Path:
+    """Every campaign figure's end: its suptitle, tight_layout below it (as many lines as the title
+    has), saved to `path`, closed."""
+    fig.suptitle(title, **title_kw)
+    lines = title.count("\n") + 1
     fig.tight_layout(rect=(0, 0, 1, 1 - (0.15 + 0.22 * lines) / fig.get_figheight()))
+    _save(fig, path)
+    plt.close(fig)
+    return path
 
 
 def _cdf(path: Path, ok: list[dict], present, criteria, counts, name: str) -> Path:
@@ -103,11 +109,7 @@ def _cdf(path: Path, ok: list[dict], present, criteria, counts, name: str) -> Pa
         ax.grid(alpha=0.3)
         if any(c.metric == m for c in criteria):
             ax.legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"{name}: empirical CDFs over {len(ok)} runs (red: requirements)")
-    _tight(fig)
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, f"{name}: empirical CDFs over {len(ok)} runs (red: requirements)")
 
 
 def _envelope(path: Path, ok: list[dict], name: str) -> Path:
@@ -142,11 +144,7 @@ def _envelope(path: Path, ok: list[dict], name: str) -> Path:
         ax.set_title(f"{mission}: {len(runs)} runs", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
-    fig.suptitle(f"{name}: heading envelope")
-    _tight(fig)
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, f"{name}: heading envelope")
 
 
 def _sensitivity(path: Path, ok: list[dict], metric: str, fam: str, counts, inputs: Sequence[str],
@@ -197,10 +195,6 @@ def _sensitivity(path: Path, ok: list[dict], metric: str, fam: str, counts, inpu
 
             ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{name}: {metric} of each run ({'its worst' if per_run else 'largest'} leg or waypoint) against "
-                 "each input" + ("\nred: misses " + ", ".join(c.text for c in per_run) if per_run else ""),
-                 fontsize=10)
-    _tight(fig, 2 if per_run else 1)
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, f"{name}: {metric} of each run ({'its worst' if per_run else 'largest'} leg or "
+                   "waypoint) against each input" + ("\nred: misses " + ", ".join(c.text for c in per_run)
+                                                     if per_run else ""), fontsize=10)
