@@ -26,6 +26,22 @@ IDEAL_SENSORS_YAML = "sensors:\n  nav: {" + ", ".join(f"{k}: {'null' if v is Non
 DEFAULT_RUDDER = {"plant.rudder.limit_deg": 20, "plant.rudder.rate_limit_dps": 20, "plant.rudder.lag_s": 0.1}
 
 
+class FakeWall:
+    """A wall clock for paced runs in simulated time: it moves only when the scheduler sleeps
+    (each sleep noted in `sleeps`) or a task 'works' by advancing `t` (no real waits)."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+        self.sleeps: list[float] = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.sleeps.append(dt)
+        self.t += dt
+
+
 def run(mission: Path = PAPER_STEP, **overrides) -> MissionRun:
     """Run a mission file with dotted-key overrides written with '__' for '.'."""
     ov = {k.replace("__", "."): v for k, v in overrides.items()}

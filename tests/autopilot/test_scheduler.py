@@ -6,6 +6,7 @@ import pytest
 
 from autopilot.scheduler import (Histogram, IdleCollector, LockstepClock, Scheduler, SchedulerConfigError, Task,
                                  WallClock)
+from conftest import FakeWall
 
 
 def counting(name, rate, log):
@@ -41,21 +42,6 @@ def test_simulated_time_comes_from_the_tick_count():
     s.tick = 24 * 3600 * 400
     assert s.now_s == 86400.0
     assert s.time_us == 86_400_000_000
-
-
-class FakeWall:
-    """A wall clock that only moves when the scheduler sleeps or a task 'works'."""
-
-    def __init__(self):
-        self.t = 1000.0
-        self.sleeps = []
-
-    def now(self):
-        return self.t
-
-    def sleep(self, dt):
-        self.sleeps.append(dt)
-        self.t += dt
 
 
 def test_wall_clock_paces_ticks_with_speedup():

@@ -23,7 +23,7 @@ from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.vehicle import ascii_text
 from bridge.bus.nodes import NavNoise
 from bridge.harness.fixtures import MavClient
-from conftest import MISSIONS
+from conftest import MISSIONS, FakeWall
 
 TICK = 0.02
 
@@ -321,19 +321,6 @@ def test_gcs_link_lost_while_armed_holds_heading_and_recovers(tmp_path, mode):
 
 
 # ---- the loop missing real time ----------------------------------------------------------------
-
-class FakeWall:
-    """The host's clock, moving only when the scheduler sleeps or a task 'works' (no real waits)."""
-
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, dt: float) -> None:
-        self.t += dt
-
 
 def test_a_task_over_its_budget_is_reported_and_the_loop_catches_up_without_a_burst():
     from autopilot.scheduler import Task, WallClock

@@ -21,7 +21,7 @@ from bridge.harness.fixtures import FleetClient
 from bridge.harness.runner import mission_report, run_mission
 from bridge.files import config
 from bridge.mavlink.dialect import mavlink as M
-from conftest import MISSIONS, ROOT
+from conftest import MISSIONS, ROOT, FakeWall
 
 FLEETS = ROOT / "config" / "fleets"
 SURVEY_LINES = (0, 2, 4, 6)  # the lawnmower's 250 m lines (tests/harness/test_missions.py)
@@ -541,16 +541,7 @@ def test_a_vehicles_task_over_budget_is_the_fleets_overrun_on_its_status_line_an
     from autopilot.scheduler import WallClock
     from bridge import cli
 
-    class FakeWall:  # the wall clock, advanced only by the loop's sleeps and the slow task
-        t = 0.0
-
-        def now(self) -> float:
-            return self.t
-
-        def sleep(self, dt: float) -> None:
-            self.t += dt
-
-    wall = FakeWall()
+    wall = FakeWall()  # advanced only by the loop's sleeps and the slow task
     with Fleet(vehicles=2, base_port=0, ground_station=["udpin:127.0.0.1:0"], speedup=1.0) as f:
         f.scheduler.clock = WallClock(1.0, sleep=wall.sleep, now=wall.now)
         for emu in f.vehicles:
