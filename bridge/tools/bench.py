@@ -689,24 +689,22 @@ def fleet_realtime(n: int = FLEET_REALTIME_VEHICLES, seconds: float = 60.0, rate
         if gs.is_alive():
             gs.terminate()
     s = fleet.scheduler
-    task_overruns = fleet.task_overruns
-    p99_ms = s.tick_period_error.summary_ms()["p99_ms"]
+    errors = s.tick_period_error.summary_ms()
     cpu_pct = 100.0 * cpu / wall
     targets = FLEET_REALTIME_TARGETS
     return {
         "vehicles": n, "seconds": seconds, "rate_hz": rate_hz,
-        "tick_period_error_ms": {k: round(v, 4) for k, v in s.tick_period_error.summary_ms().items()
-                                 if k in ("p50_ms", "p99_ms", "max_ms")},
+        "tick_period_error_ms": {k: round(v, 4) for k, v in errors.items() if k in ("p50_ms", "p99_ms", "max_ms")},
         "tick_period_error_histogram": [[round(edge * 1e3, 4), c] for edge, c in s.tick_period_error.buckets()],
-        "late_ticks": s.late_ticks, "task_overruns": task_overruns, "overruns": s.late_ticks + task_overruns,
-        "cpu_percent_of_one_core": round(100.0 * cpu / wall, 2),
+        "late_ticks": s.late_ticks, "task_overruns": fleet.task_overruns, "overruns": fleet.overruns,
+        "cpu_percent_of_one_core": round(cpu_pct, 2),
         "priority": prio.summary(),
         "machine_during_run": during.summary(),
         "ground_station": seen,
         "load_average_at_start": load,  # a shared machine: what else ran then
         "targets": targets,
-        "targets_met": {"tick_period_error_p99": p99_ms <= targets["tick_period_error_p99_ms_max"],
-                        "overruns": s.late_ticks + task_overruns <= targets["overruns"],
+        "targets_met": {"tick_period_error_p99": errors["p99_ms"] <= targets["tick_period_error_p99_ms_max"],
+                        "overruns": fleet.overruns <= targets["overruns"],
                         "cpu": cpu_pct <= targets["cpu_percent_of_one_core_max"]},
     }
 
