@@ -30,7 +30,7 @@ from bridge.mavlink.vehicle import MavlinkVehicle
 from bridge.files.params import ParamStore
 from bridge.files.runlog import CsvSink
 from bridge.files.text import counted
-from bridge.harness.sim import Progress, Simulation, run_scheduler
+from bridge.harness.sim import Progress, Simulation, diverged_state, run_scheduler
 
 DEFAULT_ENDPOINTS = ("tcpin:127.0.0.1:5760", "udpout:127.0.0.1:14550")
 
@@ -266,10 +266,8 @@ class Emulator:
         """The simulated vehicle reached a state no vehicle can (plant.vehicle.diverged): said once to
         the ground station and the console; the plant is held there (PlantBoard._physics)."""
         d = self.sim.board.diverged
-        value = "not finite" if d["value"] is None else f"{d['value']:.4g}"
-        limit = f" (beyond ±{d['limit']:g})" if d["limit"] is not None else ""
-        self.firmware.event(d["t_s"], "critical", f"Simulation diverged at {d['t_s']:.2f} s: {d['state']} {value}"
-                                                  f"{limit}; the plant is held there (check the model's coefficients)")
+        self.firmware.event(d["t_s"], "critical", f"Simulation diverged at {d['t_s']:.2f} s: {diverged_state(d)}; "
+                                                  "the plant is held there (check the model's coefficients)")
 
     LOOP_REPORT_EVERY_S = 10.0
 

@@ -77,6 +77,13 @@ class Recorder:
         return {name: arr[:, i] for i, name in enumerate(LOG_COLUMNS)}
 
 
+def diverged_state(div: dict, why: str = "") -> str:
+    """A PlantBoard.diverged record's state in words: "sway_mps -20.21 (beyond ±20`why`)", its value
+    "not finite" when it was not, no bound for a state that only has to be finite."""
+    value = "not finite" if div["value"] is None else f"{div['value']:.4g}"
+    return f"{div['state']} {value}" + ("" if div["limit"] is None else f" (beyond ±{div['limit']:g}{why})")
+
+
 class PlantBoard:
     """The plant and its servo, ESC and navigation nodes, sharing one bus connection."""
 

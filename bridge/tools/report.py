@@ -47,9 +47,9 @@ NEVER_STARTED = ("mission never started: the vehicle was not put in AUTO (give -
 
 def divergence_text(div: dict) -> str:
     """A report's `divergence` in words."""
-    value = "not finite" if div["value"] is None else f"{div['value']:.4g}"
-    bound = "" if div["limit"] is None else f" (beyond ±{div['limit']:g}: no vehicle does this)"
-    return f"the simulation diverged at {div['t_s']:.2f} s: {div['state']} {value}{bound}"
+    from bridge.harness.sim import diverged_state
+
+    return f"the simulation diverged at {div['t_s']:.2f} s: {diverged_state(div, ': no vehicle does this')}"
 
 
 def warning_lines(report: dict) -> list[str]:
