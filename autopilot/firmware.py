@@ -18,7 +18,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Iterable, Protocol
 
-from autopilot import control
+from autopilot.control import selection
 from autopilot.control.base import ControlOutput, design_model_from
 from autopilot.estimator import EST_TYPES, Estimate, build_estimator
 from autopilot.faults import MOVING_MPS, REFUSALS, NavGate, RudderWatch
@@ -136,7 +136,7 @@ class Firmware:
         self._est_type = p["EST_TYPE"]
         self._est_gain_check = True  # look at EST_GAIN at the next tick (at start, after a change)
         self._est_gain_noted = False
-        self.controller = control.build(p, self.dt)
+        self.controller = selection.build(p, self.dt)
         self._tune_controller_to_estimator()
         self._params_version = p.version
         self._ctl_type = p["CTL_TYPE"]
@@ -357,7 +357,7 @@ class Firmware:
     def _apply_params(self) -> None:
         p = self.params
         if p["CTL_TYPE"] != self._ctl_type:
-            self.controller = control.build(p, self.dt, self.speed_ratio)
+            self.controller = selection.build(p, self.dt, self.speed_ratio)
             self._ctl_type = p["CTL_TYPE"]
             self._needs_reset = True
         else:

@@ -757,12 +757,12 @@ def assemble(layers: list[Layer]) -> SimConfig:
 
 def params_problem(values: Mapping[str, float | int]) -> str | None:
     """Why these parameter values (each valid on its own) give the firmware no controller, or an
-    estimator that diverges; None if they work (autopilot.control.design_problem)."""
-    from autopilot import control
+    estimator that diverges; None if they work (autopilot.control.selection.design_problem)."""
+    from autopilot.control.selection import design_problem
     from autopilot.params import Params
 
     params = Params(values=values)
-    return control.design_problem(params, 1.0 / int(params["LOOP_RATE_HZ"]))
+    return design_problem(params, 1.0 / int(params["LOOP_RATE_HZ"]))
 
 
 def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,

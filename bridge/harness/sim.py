@@ -387,7 +387,7 @@ def design_check(rate_hz: int):
     """Params.check for a firmware running at `rate_hz`: refuse values that leave no controller
     design or make the estimator diverge (the firmware would fail at its next tick), at this rate
     and at the rate LOOP_RATE_HZ asks for from the next start (the stored values must start)."""
-    from autopilot.control import design_problem
+    from autopilot.control.selection import design_problem
 
     def check(params) -> str | None:
         why = design_problem(params, 1.0 / rate_hz)

@@ -303,7 +303,7 @@ class FileHarness:
             self.findings.violation(f"refusing a {kind} file, the error {problem}: {msg[:300]!r}")
 
     def _check_loaded(self, kind: str, path: Path, result, data: bytes) -> None:
-        from autopilot import control
+        from autopilot.control.selection import design_problem
         from bridge.files import config as cfgmod
         from bridge.files import params as paramfile
 
@@ -311,7 +311,7 @@ class FileHarness:
             if kind in ("config", "mission_yaml"):
                 cfg = result
                 params = Params(values=cfg.params)
-                why = control.design_problem(params, 1.0 / int(params["LOOP_RATE_HZ"]))
+                why = design_problem(params, 1.0 / int(params["LOOP_RATE_HZ"]))
                 if why:
                     self._save(kind, "accepted-undesignable", data)
                     self.findings.violation(f"a {kind} file was accepted but its controller cannot run: {why}")
