@@ -13,7 +13,7 @@ Rooms, from the bottom up; a room imports only the rooms below it (and `autopilo
                 mission runs and their metrics, the pytest fixtures
     tools/      what measures and exercises the harness: bench, soak, reports and plots, fuzz/
     api.py      the public Python API (`from bridge.api import Emulator`)
-    cli.py      the `auvemu` command
+    cli/        the `auvemu` command, one module per command (bridge/cli/registry.py)
 
 `tests/test_layout.py` checks these rules on the source. The flat module paths of 0.1
 (`bridge.config`, `bridge.sim`, ...) still import, with a DeprecationWarning (`bridge._moved`).

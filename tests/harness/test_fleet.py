@@ -539,7 +539,7 @@ def test_a_vehicles_task_over_budget_is_the_fleets_overrun_on_its_status_line_an
     """Regression: a vehicle's console said `Loop behind real time: 1 task overrun` while the fleet's
     line still said `loop 50 Hz ok` (it counted only the fleet clock's own late ticks)."""
     from autopilot.scheduler import WallClock
-    from bridge import cli
+    from bridge.cli import console
 
     wall = FakeWall()  # advanced only by the loop's sleeps and the slow task
     with Fleet(vehicles=2, base_port=0, ground_station=["udpin:127.0.0.1:0"], speedup=1.0) as f:
@@ -554,11 +554,11 @@ def test_a_vehicles_task_over_budget_is_the_fleets_overrun_on_its_status_line_an
 
         f.vehicles[1].add_task(Task("slow", 50, slow, budget_s=0.005))
         f.step(1.0)
-        assert f.overruns == 0 and "loop 50 Hz ok" in cli._fleet_line(f)
+        assert f.overruns == 0 and "loop 50 Hz ok" in console._fleet_line(f)
         f.step(1.0)
         assert f.scheduler.late_ticks == 0 and f.task_overruns == 1 and f.overruns == 1
-        assert "loop 50 Hz 1 overrun " in cli._fleet_line(f) and f.status()["overruns"] == 1
+        assert "loop 50 Hz 1 overrun " in console._fleet_line(f) and f.status()["overruns"] == 1
         record = f.realtime_summary()
         assert (record["overruns"], record["task_overruns"], record["late_ticks"]) == (1, 1, 0)
         assert record["budgets"]["slow"] == {"max_ms": 8.0, "budget_ms": 5.0, "overruns": 1, "vehicle": "auv2"}
-        assert cli._loop_summary(record).startswith("loop 100 ticks, 1 overrun (0 late ticks, 1 task over budget)")
+        assert console._loop_summary(record).startswith("loop 100 ticks, 1 overrun (0 late ticks, 1 task over budget)")

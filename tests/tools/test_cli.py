@@ -365,7 +365,7 @@ def test_the_run_console_shows_the_vehicles_refusals_as_well_as_the_firmwares_ev
     """A newcomer watching `auvemu run` saw "rudder node 20 OK" but not why a ground station's
     PARAM_SET was refused; the console now prints every STATUSTEXT the vehicle sends, once."""
     from bridge.api import Emulator
-    from bridge.cli import ConsoleFeed
+    from bridge.cli.console import ConsoleFeed
     from bridge.mavlink.dialect import mavlink as M
     from bridge.harness.fixtures import MavClient
 
@@ -389,7 +389,7 @@ def test_an_existing_writable_file_in_a_read_only_directory_is_a_valid_plot(tmp_
     """The pre-check must not refuse what can be written: a plot is written in place."""
     import os
 
-    from bridge.cli import UsageError, _writable_output
+    from bridge.cli.common import UsageError, _writable_output
 
     ro = tmp_path / "ro"
     ro.mkdir()

@@ -59,7 +59,7 @@ def test_the_banner_names_the_mission_and_where_uploads_go(tmp_path):
 def test_every_status_line_fits_100_columns():
     """Regression: the status line was 176 characters, with unexplained `links ... (1)` counts.
     The widest it can be: the longest mode, every node lost, overruns, the longest times."""
-    from bridge.cli import STATUS_WIDTH, status_line
+    from bridge.cli.console import STATUS_WIDTH, status_line
 
     assert STATUS_WIDTH == 100
     worst = []
@@ -82,7 +82,7 @@ def test_every_status_line_fits_100_columns():
 
 def test_the_live_status_line_follows_the_vehicle():
     from bridge.api import Emulator
-    from bridge.cli import STATUS_WIDTH, _status_line
+    from bridge.cli.console import STATUS_WIDTH, _status_line
     from bridge.harness.fixtures import MavClient
     from bridge.mavlink.dialect import mavlink as M
 

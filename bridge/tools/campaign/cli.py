@@ -1,4 +1,4 @@
-"""`auvemu campaign FILE` and `auvemu campaign report RESULTS` (bridge/cli.py hands `campaign` here).
+"""`auvemu campaign FILE` and `auvemu campaign report RESULTS` (bridge/cli/campaign.py hands `campaign` here).
 
 Exit status: 0 if every run finished and every criterion is met, 1 if not, 2 for a usage error (one
 line on stderr, before anything runs), 130 after Ctrl-C (what finished is saved; the same command
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None, parser_class: type[argparse.ArgumentPars
     except KeyboardInterrupt:
         print("auvemu: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except Exception as e:  # a bug: one line unless asked for the traceback, as bridge/cli.py does
+    except Exception as e:  # a bug: one line unless asked for the traceback, as bridge/cli/app.py does
         if os.environ.get("AUVEMU_DEBUG"):
             raise
         print(f"auvemu: internal error (a bug; AUVEMU_DEBUG=1 shows the traceback): {type(e).__name__}: {e}",
