@@ -1,7 +1,8 @@
 """The layout rules, checked on the source (docs/layout.md, bridge/__init__.py): the firmware never
 imports the plant, pymavlink or python-can; the plant imports no protocol; bridge/'s rooms import
 only the rooms below them (the tools import the harness, never the other way); only the scheduler
-and the tools read the wall clock; the 0.1 import paths still work, with a DeprecationWarning."""
+and the tools read the wall clock; no file of the product is over 1 000 lines; the 0.1 import
+paths still work, with a DeprecationWarning."""
 
 from __future__ import annotations
 
@@ -98,7 +99,7 @@ def test_bridge_rooms_import_only_the_rooms_below_them():
 
 def test_the_rule_catches_an_upward_import():
     assert upward_imports([("harness/sim.py", "bridge.tools.report"), ("files/config.py", "bridge.mavlink.links"),
-                           ("tools/bench.py", "bridge.harness.sim"), ("cli.py", "bridge.tools.bench")]) == [
+                           ("tools/bench.py", "bridge.harness.sim"), ("cli/run.py", "bridge.tools.bench")]) == [
         ("harness/sim.py", "bridge.tools.report"), ("files/config.py", "bridge.mavlink.links")]
 
 
@@ -136,6 +137,38 @@ def test_no_module_in_files_imports_config_but_config_itself():
     assert importers <= {"fleet", "schema", "campaign"}
     assert not importers & below
 
+
+MAX_LINES = 1000  # the longest a file of the product may be (docs/layout.md)
+
+
+def long_files(*roots: Path) -> list[tuple[str, int]]:
+    """(file, lines) of each file under `roots` longer than MAX_LINES."""
+    long = []
+    for root in roots:
+        for path in root.rglob("*"):
+            if path.is_file() and "__pycache__" not in path.parts:
+                n = len(path.read_bytes().splitlines())
+                if n > MAX_LINES:
+                    long.append((str(path.relative_to(root.parent)), n))
+    return sorted(long)
+
+
+def test_no_file_of_the_product_is_over_1000_lines():
+    """A module long because it holds many subjects (bridge/cli.py had every command in 1 232 lines)
+    is split into a package of modules, one a subject."""
+    roots = [ROOT / pkg for pkg in ("autopilot", "plant", "bridge")]
+    assert sum(1 for root in roots for _ in root.rglob("*.py")) > 100  # every module is looked at
+    assert long_files(*roots) == []
+
+
+def test_the_rule_catches_a_long_file(tmp_path):
+    pkg = tmp_path / "bridge"
+    (pkg / "cli").mkdir(parents=True)
+    (pkg / "cli.py").write_text("x = 1\n" * 1232)
+    (pkg / "cli" / "run.py").write_text("x = 1\n" * 1001)  # one line over
+    (pkg / "cli" / "app.py").write_text("x = 1\n" * 1000)  # at the limit
+    (pkg / "data.json").write_text("{}\n" * 2000)  # any file of the product, not only its modules
+    assert long_files(pkg) == [("bridge/cli.py", 1232), ("bridge/cli/run.py", 1001), ("bridge/data.json", 2000)]
 
 OLD_PATHS = {  # 0.1 path -> (a name it had, the new module that holds it)
     "bridge.config": ("load", "bridge.files.config"),
