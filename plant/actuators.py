@@ -1,4 +1,4 @@
-"""Actuator models: the rudder servo and the propeller.
+"""Actuator models: the rudder servo (and any control-surface servo) and the propeller.
 
 The rudder is a first-order lag towards the commanded angle, with its slew rate limited and its
 travel clamped: δ̇ = clamp((clamp(δc, ±limit) − δ)/τ, ±rate). With τ = 0 the rudder is ideal in
@@ -21,6 +21,10 @@ class RudderParams:
     @property
     def ideal_lag(self) -> bool:
         return self.lag_s <= 0.0
+
+
+ServoParams = RudderParams
+"""Any control-surface servo (rudder, stern planes, bow planes): travel, slew rate and lag."""
 
 
 @dataclass(frozen=True, slots=True)
