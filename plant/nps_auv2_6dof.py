@@ -224,6 +224,7 @@ class NpsAuv2Hull6Dof:
     surge_speed_mps: float = 1.8  # initial (trim) speed
     # Derived once: the mass matrix, its inverse and the compiled right-hand side
     mass_matrix: tuple = field(init=False, repr=False, compare=False)
+    mass_matrix_inverse: tuple = field(init=False, repr=False, compare=False)
     rates: Callable = field(init=False, repr=False, compare=False)
 
     name = "nps_auv2_6dof"
@@ -236,8 +237,10 @@ class NpsAuv2Hull6Dof:
             raise ValueError(
                 f"the mass matrix is not physical (diagonal {diag}; not positive definite): the mass, the "
                 "inertias or the added-mass coefficients (X_udot … N_rdot) are out of proportion")
+        Minv = np.linalg.inv(M)
         object.__setattr__(self, "mass_matrix", tuple(tuple(float(x) for x in row) for row in M))
-        object.__setattr__(self, "rates", _compile(self, np.linalg.inv(M)))
+        object.__setattr__(self, "mass_matrix_inverse", tuple(tuple(float(x) for x in row) for row in Minv))
+        object.__setattr__(self, "rates", _compile(self, Minv))
 
     def __reduce__(self):  # the compiled closure does not pickle; rebuild from the coefficients
         return (_rebuild, (type(self), {f.name: getattr(self, f.name) for f in fields(self) if f.init}))

@@ -15,23 +15,29 @@ State (SI units; NED frame, body axes forward–starboard–down; the first eigh
 only, as in `plant.vehicle`: (ṅ, ė) = R(φ, θ, ψ)(u, v, w) restricted to north and east, plus
 (V_c cos β_c, V_c sin β_c); it is horizontal, so ż = −u sθ + v cθ sφ + w cθ cφ.
 
-Contacts, applied after each step (inelastic, as a hull meeting a boundary it cannot pass):
-- The surface. The centreline never rises above the waterline: depth_m ≥ 0. A vehicle that
-  reaches it keeps its motion along the surface and loses the upward part of its velocity,
-  (u, v, w) −= min(ż, 0)·(−sθ, cθ sφ, cθ cφ) (the unit vertical in body axes, so that ż = 0);
-  with its net buoyancy it then rests there, at depth 0, until its planes or its weight take it
-  down. A breaching hull loses buoyancy as its volume leaves the water, which would float it with
-  the deck awash (the centreline 0.26 m down) and bob it about that: but the bob, of stiffness
-  B/height ≈ 101 kN/m on 23.8 t of heave mass (ω ≈ 2 rad/s), is damped in reality by the waves it
-  makes, which the data do not give (a stopped model hull would bob for minutes). The lid bounds
-  the depth where the breach would, within half the hull's height, settles at once, and reads 0
-  at the surface as a ground station expects.
-- The seafloor, flat at `env.water_depth_m`. The hull (a block of length × width × height) has
-  its lowest point (L/2)|sθ| + (b/2)|cθ sφ| + (h/2)|cθ cφ| below the origin. When that point
-  reaches the bottom the vehicle is grounded: it is held there (the depth set so that the point
-  rests on the bottom) and the downward part of its velocity is removed the same way; it slides
-  on without friction (the data have none) and lifts off when its dynamics carry it up.
-  `altitude_m` is the clearance of that lowest point (0 when grounded), the DVL's altitude.
+Contacts, applied after each step. Each is inelastic: the hull meets a boundary it cannot pass and
+loses the velocity of its contact point into it, by the impulse the boundary gives it. For a
+contact point r_c (body axes) and d = (−sθ, cθ sφ, cθ cφ) the unit downward vertical in body
+axes, that point's depth rate is G·ν with G = (d, r_c × d); the impulse λG changes ν by λ M⁻¹G
+(M with its added mass), λ chosen so that G·ν = 0 after it. (Removing the vertical velocity
+directly would not do: with 6.0 t of surge and 23.8 t of heave mass, a tilted buoyant hull pressed
+on a boundary would be driven along it for ever, energy from nowhere.)
+- The surface. The centreline never rises above the waterline: depth_m ≥ 0, the contact at the
+  origin. A vehicle that reaches it keeps its motion along the surface and, with its net
+  buoyancy, rests there at depth 0 until its planes or its weight take it down. A breaching hull
+  loses buoyancy as its volume leaves the water, which would float it with the deck awash (the
+  centreline 0.26 m down) and bob it about that; but the bob, of stiffness B/height ≈ 101 kN/m on
+  23.8 t of heave mass (ω ≈ 2 rad/s), is damped in reality by the waves it makes, which the data
+  do not give (a stopped model hull would bob for minutes). The lid bounds the depth where the
+  breach would, within half the hull's height, settles at once, and reads 0 at the surface as a
+  ground station expects.
+- The seafloor, flat at `env.water_depth_m`. The hull is a block of length × width × height about
+  the origin; its lowest point, r_c = (±L/2, ±b/2, ±h/2) by the signs of d, lies
+  (L/2)|sθ| + (b/2)|cθ sφ| + (h/2)|cθ cφ| below the origin. When that point reaches the bottom the
+  vehicle is grounded: held there (the depth set so that the point rests on the bottom), the
+  impulse at r_c taking the point's downward velocity (so a hull that lands bow first pivots about
+  its bow); it slides on without friction (the data have none) and lifts off when its dynamics
+  carry the point up. `altitude_m` is the clearance of that point (0 when grounded), the DVL's.
 """
 
 from __future__ import annotations
@@ -140,16 +146,37 @@ def _args(inputs: PlantInputs6Dof, params: PlantParams6Dof, env: Environment,
             *_servo(inputs.bow_cmd_rad, params.bow, bow_dynamic))
 
 
-def _surface(state: PlantState6Dof, hold_depth: float | None, sign: float) -> PlantState6Dof:
-    """The state held at `hold_depth` with the vertical velocity of sign `sign` (−1: up, +1: down) removed."""
+def _held(state: PlantState6Dof, hull: NpsAuv2Hull6Dof, depth_m: float, arm: tuple[float, float, float] | None,
+          into: float) -> PlantState6Dof:
+    """The state at `depth_m`, the velocity of its contact point (the origin, or `arm` from it) into
+    the boundary (`into` +1: down, −1: up) removed by the contact's impulse, ν += λ M⁻¹G."""
     s = state
     sph, cph = math.sin(s.phi), math.cos(s.phi)
     sth, cth = math.sin(s.theta), math.cos(s.theta)
-    ex, ey, ez = -sth, cth * sph, cth * cph  # the unit down vector in body axes
-    zdot = ex * s.u + ey * s.v + ez * s.w
-    if zdot * sign > 0.0:
-        s = s._replace(u=s.u - zdot * ex, v=s.v - zdot * ey, w=s.w - zdot * ez)
-    return s._replace(depth_m=hold_depth)
+    d = (-sth, cth * sph, cth * cph)  # the unit down vector in body axes
+    if arm is None:
+        G = (*d, 0.0, 0.0, 0.0)
+    else:
+        x, y, z = arm
+        G = (*d, y * d[2] - z * d[1], z * d[0] - x * d[2], x * d[1] - y * d[0])
+    nu = (s.u, s.v, s.w, s.p, s.q, s.r)
+    rate = sum(g * n for g, n in zip(G, nu))
+    if rate * into > 0.0:
+        MG = [sum(m * g for m, g in zip(row, G)) for row in hull.mass_matrix_inverse]
+        lam = -rate / sum(g * m for g, m in zip(G, MG))
+        u, v, w, p, q, r = (n + lam * m for n, m in zip(nu, MG))
+        s = s._replace(u=u, v=v, w=w, p=p, q=q, r=r)
+    return s._replace(depth_m=depth_m)
+
+
+def _lowest_point(state: PlantState6Dof, hull: NpsAuv2Hull6Dof) -> tuple[tuple[float, float, float], float]:
+    """(r_c, its depth below the origin): the corner of the block hull that lies deepest."""
+    sph, cph = math.sin(state.phi), math.cos(state.phi)
+    sth, cth = math.sin(state.theta), math.cos(state.theta)
+    d = (-sth, cth * sph, cth * cph)
+    half = (0.5 * hull.length_m, 0.5 * hull.width_m, 0.5 * hull.height_m)
+    arm = tuple(h if di >= 0.0 else -h for h, di in zip(half, d))
+    return arm, sum(a * di for a, di in zip(arm, d))
 
 
 def hull_bottom_depth_m(state: PlantState6Dof, hull: NpsAuv2Hull6Dof) -> float:
@@ -157,7 +184,7 @@ def hull_bottom_depth_m(state: PlantState6Dof, hull: NpsAuv2Hull6Dof) -> float:
     sph, cph = math.sin(state.phi), math.cos(state.phi)
     sth, cth = math.sin(state.theta), math.cos(state.theta)
     return state.depth_m + (0.5 * hull.length_m * abs(sth) + 0.5 * hull.width_m * abs(cth * sph)
-                            + 0.5 * hull.height_m * abs(cth * cph))
+                            + 0.5 * hull.height_m * abs(cth * cph))  # = _lowest_point's depth
 
 
 def altitude_m(state: PlantState6Dof, params: PlantParams6Dof, env: Environment) -> float | None:
@@ -170,12 +197,12 @@ def altitude_m(state: PlantState6Dof, params: PlantParams6Dof, env: Environment)
 
 def _contacts(s: PlantState6Dof, hull: NpsAuv2Hull6Dof, env: Environment) -> PlantState6Dof:
     if s.depth_m < 0.0:
-        s = _surface(s, 0.0, -1.0)
+        s = _held(s, hull, 0.0, None, -1.0)
     floor = env.water_depth_m
     if floor is not None:
-        below_origin = hull_bottom_depth_m(s, hull) - s.depth_m
+        arm, below_origin = _lowest_point(s, hull)
         if s.depth_m + below_origin >= floor:
-            return _surface(s, floor - below_origin, 1.0)._replace(grounded=True)
+            return _held(s, hull, floor - below_origin, arm, 1.0)._replace(grounded=True)
     return s._replace(grounded=False) if s.grounded else s
 
 
