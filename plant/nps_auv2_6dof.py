@@ -59,7 +59,7 @@ over x ∈ [−L/2, L/2]. npsauv.m's pitch moment takes the heave cross-flow as 
 force takes (w − x q); here both are (w − x q), the moment of the same strip force (see
 `plant.crossflow`); the two agree wherever w = 0 or q = r = 0.
 
-g(η), the restoring forces (Fossen 2021 eq. 4.6; MSS gvect.m), with the weight W = m g at r_G and
+g(η), the restoring forces of a submerged body (Fossen 2021, sect. 4.1; MSS gvect.m), with the weight W = m g at r_G and
 the buoyancy B at r_B = (x_B, y_B, z_B):
     g = [(W − B) sθ, −(W − B) cθ sφ, −(W − B) cθ cφ,
          −(y_G W − y_B B) cθ cφ + (z_G W − z_B B) cθ sφ,
@@ -389,10 +389,13 @@ def _compile(h: NpsAuv2Hull6Dof, Minv: np.ndarray) -> RatesFunction:
         pp, pq, pr, qq, qr, rr = p * p, p * q, p * r, q * q, q * r, r * r
         # propeller: a = 0.012 n; E = u·ε, finite at u = 0
         ap = adv * prop
-        aa = ap * abs(ap)
-        arg = uu + ct * aa if u >= 0.0 else uu - ct * aa
-        E = -u + ((sqrt(arg) if arg > 0.0 else 0.0) - abs(u)) * inv_ct1 if prop > 0.0 else (
-            -u - ((sqrt(arg) if arg > 0.0 else 0.0) - abs(u)) * inv_ct1 if prop < 0.0 else -u)
+        aa = ap * ap if ap >= 0.0 else -ap * ap  # a|a|
+        au, arg = (u, uu + ct * aa) if u >= 0.0 else (-u, uu - ct * aa)  # |u|, u² + C sgn(u) a|a|
+        if prop == 0.0:
+            E = -u
+        else:
+            wash = ((sqrt(arg) if arg > 0.0 else 0.0) - au) * inv_ct1
+            E = -u + wash if prop > 0.0 else -u - wash
         cfa, cfb, cma, cmb = strip_cross_flow(v, w, q, r, cfy, cfz, half_l)
         # g(η)
         sph, cph, sth, cth = sin(phi), cos(phi), sin(theta), cos(theta)
@@ -400,7 +403,7 @@ def _compile(h: NpsAuv2Hull6Dof, Minv: np.ndarray) -> RatesFunction:
         X = (xvv * vv + xww * ww + xvr * vr + xwq * wq + xvp * vp + xqq * qq + xrr * rr + xpq * pq + xpr * pr
              + xpp * pp + xrdr * ur * rud + (xqds * stern + xqdb * bow) * uq + xvdr * uv * rud
              + (xwds * stern + xwdb * bow) * uw + (xdsds * stern * stern + xdrdr * rud * rud) * uu
-             + E * stern * (xqdsn * q + xwdsn * w + xdsdsn * u * stern) + xprop * (aa - u * abs(u))
+             + E * stern * (xqdsn * q + xwdsn * w + xdsdsn * u * stern) + xprop * (aa - u * au)
              - wb * sth)
         Y = (yuv * uv + yvw * vw + yup * up + yur * ur + yvq * vq + ywp * wp + ywr * wr + ypq * pq + yqr * qr
              + ypp * pp + yrr * rr + ydr * uu * rud - half_rho * cfa + wb * cs)
