@@ -120,7 +120,7 @@ class PlantParams6Dof:
     hull: NpsAuv2Hull6Dof = NpsAuv2Hull6Dof()
     rudder: RudderParams = RudderParams()
     propeller: PropellerParams = PropellerParams()
-    stern: ServoParams = ServoParams()  # npsauv.m: ±20°, a 0.1 s lag
+    stern: ServoParams = ServoParams()  # the rudder's servo: ±20° and a 0.1 s lag as npsauv.m, and 20°/s
     bow: ServoParams = ServoParams()
 
 
