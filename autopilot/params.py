@@ -116,7 +116,8 @@ def _p(name, default, unit, lo, hi, yaml, doc, **kw) -> ParamDef:
     return ParamDef(name=name, default=default, unit=unit, min=lo, max=hi, yaml=yaml, doc=doc, **kw)
 
 
-PARAM_TABLE_VERSION = 2  # bumped whenever names, order or meanings change (2: the navigation filter)
+PARAM_TABLE_VERSION = 3  # bumped whenever names, order or meanings change (2: the navigation filter;
+# 3: the planned heading reference and the consistent filter)
 
 PARAMS: tuple[ParamDef, ...] = (
     _p("SYS_PARAM_VER", PARAM_TABLE_VERSION, "", 0, 1e6, "param_table_version",
@@ -156,14 +157,12 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("HSP_SWITCH", 0, "", 0, 1, "hosmc_paper.switching", "eq. 34: sign as printed, or sat(s_c/Φ)",
        integer=True, choices=SWITCHING),
     # hosmc: the project's reference-model second-order SMC with integral action
-    _p("HSM_REF_POLE", 0.3, "rad/s", 0.01, 10, "hosmc.reference_pole",
-       "heading reference: its real pole"),
-    _p("HSM_REF_WN", 0.475, "rad/s", 0.01, 10, "hosmc.reference_wn",
-       "heading reference: natural frequency of its complex pole pair"),
-    _p("HSM_REF_ZETA", 0.6, "", 0.1, 2, "hosmc.reference_zeta",
-       "heading reference: damping of its complex pole pair"),
-    _p("HSM_REF_RATE", 5.0, "deg/s", 0.1, 30, "hosmc.reference_rate_dps",
-       "reference filter: largest turn rate it asks for"),
+    _p("HSM_REF_TIME", 13.7, "s", 1, 120, "hosmc.reference_step_s",
+       "heading reference: how long a planned step takes (it settles within 2 % about 2 s before)"),
+    _p("HSM_REF_RATE", 4.3, "deg/s", 0.1, 30, "hosmc.reference_rate_dps",
+       "heading reference: largest turn rate it plans (at the design speed; the vehicle's own limit governs it)"),
+    _p("HSM_REF_ACC", 1.5, "deg/s²", 0.01, 30, "hosmc.reference_accel_dps2",
+       "heading reference: largest yaw acceleration it plans"),
     _p("HSM_POLE", 1.0, "rad/s", 0.01, 10, "hosmc.sliding_pole",
        "sliding-mode dynamics λ: on the surface the heading error has a double pole at −λ"),
     _p("HSM_BETA", 1.0, "1/s", 1e-3, 100, "hosmc.beta", "s_c = ṡ + β s"),
@@ -172,6 +171,8 @@ PARAMS: tuple[ParamDef, ...] = (
        "boundary layer Φ of s_c, at least (it widens with the navigation filter's noise: HSM_NOISE_RATE)"),
     _p("HSM_NOISE_RATE", 0.1, "deg/s", 0.001, 30, "hosmc.noise_rate_dps",
        "the rudder rate (1σ) the switching term may make of the estimate's noise: Φ = max(HSM_PHI, K′σ(s_c)/this)"),
+    _p("HSM_DOB_TAU", 0.5, "s", 0, 60, "hosmc.disturbance_tau_s",
+       "disturbance feedforward: the filter's unexplained yaw acceleration, low-passed over this (0: none)"),
     # Rudder, as the firmware knows it (ArrayCommand UNITLESS ±1 = ±RUD_SCALE_DEG)
     _p("RUD_LIMIT_DEG", 20.0, "deg", 1, 45, "rudder_limit_deg",
        "rudder travel the controllers may use (at most RUD_SCALE_DEG)"),
@@ -195,12 +196,17 @@ PARAMS: tuple[ParamDef, ...] = (
        "filter: 1σ of a position fix, per axis"),
     _p("EST_GBIAS_RW", 0.001, "deg/s/√s", 1e-6, 1, "estimator.gyro_bias_walk",
        "filter: random walk of the gyro bias (what the bias may drift in one second, 1σ)"),
+    _p("EST_GBIAS_INIT", 0.05, "deg/s", 1e-4, 10, "estimator.gyro_bias_initial_dps",
+       "filter: 1σ of the gyro's bias when the filter starts (the sensor's turn-on bias)"),
     _p("EST_YACC_NOISE", 1e-4, "deg/s²/√s", 1e-6, 100, "estimator.yaw_accel_noise",
        "filter: white yaw acceleration the design model does not explain"),
     _p("EST_ACC_NOISE", 0.001, "m/s²/√s", 1e-6, 10, "estimator.accel_noise",
        "filter: white sway and surge acceleration the design model does not explain"),
     _p("EST_DIST_RW", 0.002, "deg/s²/√s", 1e-6, 10, "estimator.disturbance_walk",
        "filter: random walk of the unknown yaw acceleration (a yaw moment, a model error)"),
+    _p("EST_MODEL_ERR", 0.3, "", 0, 3, "estimator.model_error",
+       "filter: the design model's relative error in a manoeuvre (each term of its yaw acceleration), which "
+       "the unknown yaw acceleration must be free to follow"),
     _p("EST_SWAY_RW", 0.001, "m/s/√s", 1e-6, 1, "estimator.sway_offset_walk",
        "filter: random walk of the sway over ground less the sway through the water (a current across the hull)"),
     # Speed and propulsion
@@ -233,6 +239,10 @@ PARAMS: tuple[ParamDef, ...] = (
        "a navigation heading this far from the estimate's prediction is refused as a jump ..."),
     _p("NAV_REALIGN_S", 1.0, "s", 0.1, 60, "failsafe.nav_realign_s",
        "... until it has persisted this long: then it is taken as a realignment"),
+    _p("NAV_NIS_MAX", 10.0, "", 2, 1000, "failsafe.nav_nis_max",
+       "the navigation filter is no longer consistent, and is reset, when a sensor's normalised innovation "
+       "squared (1 on average for a consistent filter) averages beyond this ..."),
+    _p("NAV_NIS_WINDOW", 10.0, "s", 1, 600, "failsafe.nav_nis_window_s", "... over this long"),
     _p("RUD_STUCK_DEG", 5.0, "deg", 1, 45, "failsafe.rudder_stuck_deg",
        "the servo reports a position this far from the command, and does not move ..."),
     _p("RUD_STUCK_S", 1.0, "s", 0.1, 60, "failsafe.rudder_stuck_s", "... for this long: stuck"),
@@ -266,6 +276,19 @@ PARAMS: tuple[ParamDef, ...] = (
 )
 
 BY_NAME: dict[str, ParamDef] = {p.name: p for p in PARAMS}
+
+# parameters of earlier releases that no longer exist, and why: a parameter file that holds one still
+# loads (the line is skipped, with a notice), so that a stored auvemu.parm or an exported file is not
+# refused; a configuration file's key for one is refused with the reason
+_PLANNED = ("the heading reference is planned since table version 3 (HSM_REF_TIME, HSM_REF_RATE, HSM_REF_ACC; "
+            "docs/controllers.md)")
+RETIRED: dict[str, str] = {
+    "HSM_REF_POLE": _PLANNED,
+    "HSM_REF_WN": _PLANNED,
+    "HSM_REF_ZETA": _PLANNED,
+}
+RETIRED_YAML = {"hosmc.reference_pole": "HSM_REF_POLE", "hosmc.reference_wn": "HSM_REF_WN",
+                "hosmc.reference_zeta": "HSM_REF_ZETA"}
 BY_YAML: dict[str, ParamDef] = {p.yaml: p for p in PARAMS}
 
 

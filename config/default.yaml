@@ -27,21 +27,22 @@ autopilot:
   smc_paper: {k_v: 0.526, k_r: 0.162, k_psi: 4.3465, k_switch: 1.5, phi: 0.05, switching: sign}
   hosmc_paper: {beta: 0.25, k_switch: 0.75, phi: 0.05, switching: sign}
   hosmc:
-    reference_pole: 0.3
-    reference_wn: 0.475
-    reference_zeta: 0.6
-    reference_rate_dps: 5.0
+    reference_step_s: 13.7
+    reference_rate_dps: 4.3
+    reference_accel_dps2: 1.5
     sliding_pole: 1.0
     beta: 1.0
     k_switch: 0.3
     phi: 0.02
     noise_rate_dps: 0.1
+    disturbance_tau_s: 0.5
   estimator:            # the navigation filter; its measurement figures follow the vehicle's sensors
     type: kalman        # kalman | blend (0.1's fixed blend, with estimator_gain)
     gyro_bias_walk: 0.001
     yaw_accel_noise: 0.0001
     accel_noise: 0.001
     disturbance_walk: 0.002
+    model_error: 0.3    # the design model's relative error in a manoeuvre, which d must be free to follow
     sway_offset_walk: 0.001
   estimator_gain: 1.0   # blend only
   # rudder_limit_deg, rudder_scale_deg, cruise_speed_mps and esc_full_scale_radps follow the vehicle unless set here

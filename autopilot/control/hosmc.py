@@ -3,10 +3,12 @@
 The paper's HOSMC acts on the raw step: its rudder jumps into motion, its surface leaves a
 steady error under a constant disturbance (the sway term of s), and its speed is fixed by β and
 the surface. This controller keeps the paper's structure — the rudder *rate* is the control and
-the rudder its integral, so δ is continuous — and adds three things:
+the rudder its integral, so δ is continuous — and adds four things:
 
-1. a reference (`reference.HeadingReference`) that the design model can follow exactly, giving
-   ψ_r, r_r, v_r and the feedforward rudder δ_r and rate δ̇_r;
+1. a planned reference (`reference.HeadingReference`) that the design model can follow exactly and
+   that reaches the setpoint in finite time, giving ψ_r, r_r, v_r and the feedforward rudder δ_r
+   and rate δ̇_r; when the rudder saturates it is planned again from the vehicle's state, so it
+   never runs ahead of what the vehicle can do;
 2. integral action: the error state is z = (ṽ, r̃, ψ̃, ∫ψ̃) with x̃ = x − x_r, so a constant yaw
    disturbance or model error leaves no steady heading error;
 3. a sliding surface s = hᵀz with h = (0, 1, 2λ, λ²), λ = HSM_POLE (`yaw_surface`): on s = 0 the
@@ -14,17 +16,24 @@ the rudder its integral, so δ is continuous — and adds three things:
    from s) follows its own stable dynamics driven by r̃; the firmware knows ṽ only through
    the design-model estimate. (`design.surface_from_poles` places all sliding poles by
    Ackermann's formula instead, weighting ṽ too; this controller does not use it.)
+4. disturbance feedforward: the navigation filter estimates the yaw acceleration the design model
+   does not explain, d (the hull's own error, a yaw moment); the rudder gets −d_f/b2 on top of the
+   sliding-mode law, d_f being d low-passed over HSM_DOB_TAU, and the law's ż takes the
+   compensated acceleration (the design model's ṙ with the rudder it commands, not with the
+   feedforward). The sliding mode then meets the design model it was designed on, whatever the
+   hull: a hull 25 % weaker in the rudder, or the NPS AUV II's own cross-flow drag in a hard
+   turn, no longer stores its model error in the integrator, to be given back as an overshoot
+   after the turn.
 
 With s_c = ṡ + β s and the augmented model (A_z, B_z), the second-order law is
 
     δ̇ = δ̇_r − (hᵀB_z)⁻¹ (hᵀA_z + β hᵀ) ż + K′ sat(s_c/Φ)
 
 (`design.hosmc` on the augmented model), integrated into δ with anti-windup at the rudder limit;
-while the rudder is saturated the integrator of ψ̃ is frozen and the reference is moved onto the
-vehicle's state, so that neither winds up when a turn asks for more rudder than there is (a
-slowed-down vehicle in a hard turn). On the nominal model the error
-stays at zero and the rudder is δ_r; the sliding-mode feedback only corrects what the design
-model gets wrong.
+while the rudder is saturated the integrator of ψ̃ is frozen and the reference is planned again
+from the vehicle's state, so that neither winds up when a turn asks for more rudder than there is.
+On the nominal model the error stays at zero and the rudder is δ_r; the sliding-mode feedback
+only corrects what the design model and the disturbance estimate get wrong.
 """
 
 from __future__ import annotations
@@ -58,12 +67,17 @@ def yaw_surface(pole_radps: float) -> np.ndarray:
     return np.array([0.0, 1.0, 2.0 * lam, lam * lam])
 
 
+DOB_RUDDER_RATE = math.radians(5.0)  # [rad/s]
+
+
 class Hosmc(HeadingController):
     name = "hosmc"
 
     def __init__(self, params: Params, dt: float, speed_ratio: float = 1.0) -> None:
-        self.delta = 0.0
+        self.delta = 0.0  # the sliding-mode law's own rudder, the integral of its δ̇ [rad]
         self.integral = 0.0
+        self.disturbance = 0.0  # d_f, the filter's unexplained yaw acceleration low-passed [rad/s²]
+        self.saturated = False  # the last command was at the rudder's limit
         self.reference: HeadingReference | None = None
         super().__init__(params, dt, speed_ratio)
 
@@ -71,6 +85,12 @@ class Hosmc(HeadingController):
         super().retune(params, speed_ratio)
         model = design_model_from(params, self.speed_ratio)
         A, B = augmented_model(model)
+        self.b2 = model.b2
+        tau = params["HSM_DOB_TAU"]
+        self.dob_gain = 0.0 if tau <= 0.0 else min(1.0, self.dt / tau)  # 0: no disturbance feedforward
+        # the feedforward moves the rudder at most at DOB_RUDDER_RATE: well within the servo's rate, so
+        # that the loop it closes through the filter never meets the servo's rate limit
+        self._dob_step = abs(model.b2) * DOB_RUDDER_RATE * self.dt
         pole = params["HSM_POLE"]
         h = yaw_surface(pole)
         self.beta = params["HSM_BETA"]
@@ -84,9 +104,9 @@ class Hosmc(HeadingController):
         self._sc_row = np.array([model.a21, model.a22 + 2 * pole + self.beta, pole * pole + 2 * pole * self.beta,
                                  0.0, 1.0, 0.0])
         self._widen()
-        # the turn-rate cap scales with speed: a constant turning radius, within the rudder's reach
-        ref = (params["HSM_REF_POLE"], params["HSM_REF_WN"], params["HSM_REF_ZETA"],
-               math.radians(params["HSM_REF_RATE"]) * min(1.0, self.speed_ratio))
+        # the limits as they are: a vehicle that cannot turn as fast (slower, or a weaker hull) saturates
+        # its rudder, and the reference then follows what it achieves (`update`)
+        ref = (math.radians(params["HSM_REF_RATE"]), math.radians(params["HSM_REF_ACC"]), params["HSM_REF_TIME"])
         if self.reference is None:
             self.reference = HeadingReference(model, *ref, self.dt)
         else:
@@ -113,19 +133,28 @@ class Hosmc(HeadingController):
 
     def reset(self, est: Estimate, setpoint_rad: float) -> None:
         """Start from where the vehicle is: zero error, the rudder where it is measured."""
-        self.reference.reset(est.psi, est.r, est.r_dot, est.v)
-        self.delta = self.clamp_rudder(est.rudder)
+        self.reference.reset(est.psi, est.r, est.r_dot + est.yaw_disturbance, est.v)
+        self.disturbance = est.yaw_disturbance if self.dob_gain else 0.0
+        self.delta = self.clamp_rudder(est.rudder) + self.disturbance / self.b2
         self.integral = 0.0
+        self.saturated = False
 
     def update(self, est: Estimate, setpoint_rad: float) -> ControlOutput:
         ref = self.reference.update(setpoint_rad)
+        # the disturbance feedforward, and the yaw acceleration the law sees: the design model's with
+        # the rudder the law commands (the measured rudder less the feedforward), i.e. ṙ + d
+        if self.dob_gain and not self.saturated:  # at the limit the feedforward holds (anti-windup)
+            step = self.dob_gain * (est.yaw_disturbance - self.disturbance)
+            lim = self._dob_step
+            self.disturbance += lim if step > lim else -lim if step < -lim else step
+        feedforward = -self.disturbance / self.b2
         ev = est.v - ref.v
         er = est.r - ref.r
         epsi = wrap_pi(est.psi - ref.psi)
         hv, hr, hp, hi = self.h
         s = hv * ev + hr * er + hp * epsi + hi * self.integral
         # ż = (ṽ̇, r̃̇, ψ̃̇, ψ̃), from the design model driven by the measured rudder
-        z_dot = (est.v_dot - ref.v_dot, est.r_dot - ref.a, er, epsi)
+        z_dot = (est.v_dot - ref.v_dot, est.r_dot + self.disturbance - ref.a, er, epsi)
         s_dot = hv * z_dot[0] + hr * z_dot[1] + hp * z_dot[2] + hi * z_dot[3]
         s_c = s_dot + self.beta * s
         g = self.g
@@ -135,10 +164,14 @@ class Hosmc(HeadingController):
             + self.k_switch * switch(s_c, self.phi, 1)
         )
         unclamped = self.delta + self.dt * delta_dot
-        self.delta = self.clamp_rudder(unclamped)
-        if self.delta == unclamped:
+        rudder = self.clamp_rudder(unclamped + feedforward)
+        self.saturated = rudder != unclamped + feedforward
+        if not self.saturated:
+            self.delta = unclamped
             self.integral += self.dt * epsi
         else:
-            # saturated: the reference follows the vehicle instead of running ahead (anti-windup)
-            self.reference.track(est.psi, est.r, est.r_dot, est.v)
-        return ControlOutput(self.delta, s, s_c, ref.psi)
+            # saturated: the law's rudder stops at the limit, and the reference is planned again from
+            # the vehicle's state instead of running ahead (anti-windup)
+            self.delta = rudder - feedforward
+            self.reference.track(est.psi, est.r, est.r_dot + self.disturbance, est.v)
+        return ControlOutput(rudder, s, s_c, ref.psi)

@@ -11,7 +11,8 @@ from autopilot.control.design import DesignError
 from autopilot.control.hosmc import Hosmc
 from autopilot.control.hosmc_paper import HosmcPaper
 from autopilot.control.smc_paper import SmcPaper
-from autopilot.estimator import NoiseFigures, filter_design
+from autopilot.estimator import NoiseFigures
+from autopilot.navfilter import filter_design
 from autopilot.kalman import FilterDesignError
 from autopilot.params import CONTROLLERS, EST_TYPES, Params, node_id_problem
 
@@ -72,7 +73,7 @@ def estimator_problem(params: Params, dt: float) -> str | None:
     """Why the estimator EST_TYPE selects would fail with these parameters, or None.
 
     kalman: the navigation filter must have a stable steady state for its noise figures at every
-    speed of the schedule (`autopilot.estimator.filter_design`); it has one for any stable or
+    speed of the schedule (`autopilot.navfilter.filter_design`); it has one for any stable or
     unstable design model whose states it measures, so this refuses only degenerate figures.
 
     blend: each tick the estimator predicts (v, r, ψ) with the design model (one Euler step) and

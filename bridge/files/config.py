@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import yaml
 
 from autopilot.mission import HeadingLeg, Hold, Mission, SpeedChange
-from autopilot.params import BY_NAME, BY_YAML, PARAMS
+from autopilot.params import BY_NAME, BY_YAML, PARAMS, RETIRED, RETIRED_YAML
 from plant.actuators import PropellerParams, RudderParams
 from plant.environment import Environment
 from plant.linear import LinearHull
@@ -416,6 +416,10 @@ def read_yaml(path: str | Path) -> dict:
 
 
 def _unknown(source: str, path: str, key: Any, known) -> ConfigError:
+    where = f"{path}.{show_key(key)}" if path else show_key(key)
+    retired = RETIRED_YAML.get(where.removeprefix("autopilot."))
+    if retired is not None:
+        return ConfigError(f"{source}: {where}: this key no longer exists: {RETIRED[retired]}")
     near = difflib.get_close_matches(str(key)[:100], [str(k) for k in known], n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
     where = f"{path}.{show_key(key)}" if path else show_key(key)
@@ -861,6 +865,7 @@ def filter_figures(nav: NavNoise) -> dict[str, float]:
         "EST_RATE_NOISE": figure("EST_RATE_NOISE", nav.yaw_rate_noise_dps, nav.yaw_rate_resolution_dps),
         "EST_VEL_NOISE": figure("EST_VEL_NOISE", nav.velocity_noise_mps, nav.velocity_resolution_mps),
         "EST_POS_NOISE": figure("EST_POS_NOISE", nav.position_noise_m, nav.position_resolution_m),
+        "EST_GBIAS_INIT": figure("EST_GBIAS_INIT", abs(nav.yaw_rate_bias_dps), 0.0),
     }
 
 

@@ -35,7 +35,7 @@ import sys
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
-from autopilot.params import PARAMS, ParamDef, ParamError, Params, node_id_clash
+from autopilot.params import PARAMS, RETIRED, ParamDef, ParamError, Params, node_id_clash
 from bridge.files.atomic import atomic_write
 from bridge.files.text import TextFileError, read_utf8, show, show_key
 
@@ -100,6 +100,10 @@ def parse(text: str, source: str, warn: Warn | None = None) -> dict[str, float |
             number = float(value)
         except ValueError:
             raise ParamFileError(f"{source}:{lineno}: {show_key(name)}: {show(value)} is not a number") from None
+        if name.upper() in RETIRED:
+            (warn or warn_stderr)(f"{source}:{lineno}: {name.upper()} no longer exists ({RETIRED[name.upper()]}); "
+                                  "skipped (the other parameters are loaded)")
+            continue
         try:
             x = params.set(name, number, allow_readonly=True)  # read-only: at its own value only
         except ParamError as e:
