@@ -141,3 +141,41 @@ class RudderWatch:
             self.stuck = True
             return True
         return None
+
+
+SENSOR_NAMES = ("heading", "yaw rate", "velocity")  # the navigation filter's innovations, in order
+
+
+@dataclass
+class ConsistencyWatch:
+    """Is the navigation filter still consistent with its own sensors? Each fusion's normalised
+    innovation squared (NIS = y²/S, 1 on average for a consistent filter: a χ²(1) variable) is
+    averaged per sensor over `window_s` (an exponential average of that time constant); one that
+    averages beyond `nis_max` means the filter's picture of its errors is wrong, and `update` says
+    which sensor, once, so the firmware can reset the filter. After a reset each average starts
+    again at 1 and is judged only once a window has passed."""
+
+    nis_max: float
+    window_s: float
+    dt: float
+    averages: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
+    _warm_s: float = 0.0  # how long the averages have run since the last start
+
+    def restart(self) -> None:
+        self.averages = [1.0, 1.0, 1.0]
+        self._warm_s = 0.0
+
+    def update(self, innovations) -> tuple[str, float] | None:
+        """(sensor, its average NIS) when one has gone beyond `nis_max`, else None. `innovations`:
+        the filter's per-sensor NIS of this tick, None for a sensor not fused."""
+        k = min(1.0, self.dt / self.window_s)
+        self._warm_s += self.dt
+        worst = None
+        for i, nis in enumerate(innovations):
+            if nis is None or not math.isfinite(nis):
+                continue
+            a = self.averages[i] + k * (nis - self.averages[i])
+            self.averages[i] = a
+            if a > self.nis_max and (worst is None or a > worst[1]):
+                worst = (SENSOR_NAMES[i], a)
+        return worst if self._warm_s >= self.window_s else None

@@ -21,7 +21,7 @@ from typing import Iterable, Protocol
 from autopilot.control import selection
 from autopilot.control.base import ControlOutput, design_model_from
 from autopilot.estimator import EST_TYPES, Estimate, build_estimator
-from autopilot.faults import MOVING_MPS, REFUSALS, NavGate, RudderWatch
+from autopilot.faults import MOVING_MPS, REFUSALS, ConsistencyWatch, NavGate, RudderWatch
 from autopilot.geo import LocalFrame, wrap_pi
 from autopilot.health import HealthMonitor
 from autopilot.messages import (
@@ -129,6 +129,7 @@ class Firmware:
         self.nav_gate = NavGate(math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"], int(p["FS_MISSED"]) * self.dt)
         self._nav_refusal: str | None = None
         self.rudder_watch = RudderWatch(math.radians(p["RUD_STUCK_DEG"]), p["RUD_STUCK_S"])
+        self.consistency = ConsistencyWatch(p["NAV_NIS_MAX"], p["NAV_NIS_WINDOW"], self.dt)
         self._rudder_sent = 0.0  # the rudder command of the previous tick [rad]
         self._rudder_scale_rad = math.radians(p["RUD_SCALE_DEG"])  # UNITLESS ±1 at the servo
         self.speed_ratio = 1.0  # measured speed over DM_SPEED, as the design model is scheduled
@@ -375,6 +376,7 @@ class Firmware:
         gate.jump_rad, gate.realign_s, gate.stale_s = math.radians(p["NAV_JUMP_DEG"]), p["NAV_REALIGN_S"], \
             int(p["FS_MISSED"]) * self.dt
         self.rudder_watch.band_rad, self.rudder_watch.time_s = math.radians(p["RUD_STUCK_DEG"]), p["RUD_STUCK_S"]
+        self.consistency.nis_max, self.consistency.window_s = p["NAV_NIS_MAX"], p["NAV_NIS_WINDOW"]
         self.speed_mps = p["SPD_CRUISE"]
         self._cruise_raw = self._esc_raw()
         self.man_yaw_rate_radps = math.radians(p["MAN_YAW_RATE"])
@@ -444,6 +446,7 @@ class Firmware:
             else:
                 self.event(now_s, "critical" if self.armed else "warning", f"{node} lost: {reason}")
         est = self.estimator.step(now_s)
+        self._watch_consistency()
         if self.estimator.reset_reason:
             self.event(now_s, "warning", f"Navigation filter reset: {self.estimator.reset_reason}")
             self.estimator.reset_reason = None
@@ -494,6 +497,23 @@ class Firmware:
         st.node_failsafe = node_failsafe
         st.ticks += 1
         st.mission_index = self.mission_executor.index if self.mission_executor else 0
+
+    def _watch_consistency(self) -> None:
+        """The filter stopped being consistent with a sensor (ConsistencyWatch): it starts again from
+        the next solution, and the reset says which sensor and by how much (`reset_reason`)."""
+        innovations = getattr(self.estimator, "innovations", None)
+        if innovations is None:
+            return
+        if self.estimator.reset_reason:  # it reset itself this tick: its averages start again
+            self.consistency.restart()
+            return
+        worst = self.consistency.update(innovations)
+        if worst is not None:
+            sensor, nis = worst
+            c = self.consistency
+            self.estimator.reset(f"its {sensor} innovations averaged {nis:.1f} times their predicted variance "
+                                 f"over {c.window_s:g} s (NAV_NIS_MAX {c.nis_max:g})")
+            c.restart()
 
     def _tune_controller_to_estimator(self) -> None:
         self.controller.set_estimate_covariance(getattr(self.estimator, "P_post", None))
