@@ -15,16 +15,22 @@ Operations: ListDirectory (and MAVSDK's ListDirectoryWithTime, 16), OpenFileRO, 
 BurstReadFile, CalcFileCRC32, TerminateSession, ResetSessions, None (ACKed). Writes (CreateFile,
 WriteFile, RemoveFile, CreateDirectory, RemoveDirectory, OpenFileWO, TruncateFile, Rename) get NAK
 FileProtected: the tree is read-only. Any other opcode gets NAK UnknownCommand. A session that
-does not exist, or is another client's, gets NAK InvalidSession; an offset at or beyond the end of
-the file NAK EOF; a name that is not there NAK FileNotFound; a data size above 239 NAK
-InvalidDataSize. Every reply carries the request's sequence number plus one; a request repeated
-with the same sequence number (the client did not hear the reply) is answered again, not acted on
-twice.
+does not exist (for this client: sessions are each client's own) gets NAK InvalidSession; an
+offset at or beyond the end of the file NAK EOF; a name that is not there NAK FileNotFound; a data
+size above 239 NAK InvalidDataSize.
 
-Sessions: at most MAX_SESSIONS at once, each owned by the client that opened it (system,
-component, link). One unused for SESSION_TIMEOUT_S of simulated time is closed, so a stalled
-client cannot hold one for ever; then OpenFileRO gets NAK NoSessionsAvailable only while every
-session is really in use. ResetSessions closes the sender's own sessions.
+Sessions, as ArduPilot's GCS_FTP.cpp keeps them: the client chooses the session ID (MAVProxy a
+random one per transfer, MAVSDK always 0), and a session is the client's (link, system,
+component) and that ID, so two clients that both choose 0 never meet. Every reply, NAKs and
+CalcFileCRC32's included, carries the request's session ID and its sequence number plus one. The
+last reply on each (client, session) is kept: a request repeated with the same sequence number
+(the client did not hear the reply) gets that reply again and is not acted on twice, so a resent
+OpenFileRO opens nothing more. A session holds one open file: OpenFileRO on a session that has
+one gets NAK Fail (ArduPilot's answer; close it with TerminateSession). At most MAX_SESSIONS files
+are open at once; when all are, the one idle longest is closed for the newcomer if it has been
+idle RECLAIM_IDLE_S, else OpenFileRO gets NAK NoSessionsAvailable (MAVProxy and MAVSDK wait and
+retry). One unused for SESSION_TIMEOUT_S of simulated time is closed anyway, so a stalled client
+cannot hold one for ever. ResetSessions closes every session of the sender's, and only those.
 
 A burst sends the file from the requested offset in packets of the requested size (at most 239
 bytes), BURST_PACKETS at most per burst: the last packet of a burst has burst_complete set, and
@@ -61,11 +67,12 @@ FAIL, FAIL_ERRNO, INVALID_DATA_SIZE, INVALID_SESSION, NO_SESSIONS, EOF, UNKNOWN_
 HEADER = struct.Struct("<HBBBBBBI")  # seq, session, opcode, size, req_opcode, burst_complete, padding, offset
 DATA_MAX = 239
 PAYLOAD = 251
-MAX_SESSIONS = 4
+MAX_SESSIONS = 8  # files open at once, all clients together (MAVProxy alone runs up to 5 transfers)
 SESSION_TIMEOUT_S = 10.0
+RECLAIM_IDLE_S = 3.0  # a session idle this long gives its slot to a new one (ArduPilot's FTP_SESSION_TIMEOUT)
 BURST_PACKETS = 64
 CRC_SLICE = 256 * 1024  # bytes of a file hashed per tick
-REPLAY_KEEP = 64  # clients whose last reply is kept for a repeated request
+REPLAY_KEEP = 64  # (client, session) pairs whose last reply is kept for a repeated request
 
 
 def mavlink_crc32(data: bytes, crc: int = 0) -> int:
@@ -215,14 +222,21 @@ def _mtime(p: Path) -> int:
 
 # ---- the protocol ----------------------------------------------------------------------------------
 
+Client = tuple  # (channel id, system ID, component ID): one ground station on one link
+
+
 @dataclass
 class Session:
-    sid: int
-    owner: tuple  # (channel id, sysid, compid)
+    client: Client
+    sid: int  # the session ID the client chose
     ch: Channel
     handle: Handle
     used_s: float
     burst: "Burst | None" = None
+
+    @property
+    def key(self) -> tuple:
+        return self.client, self.sid
 
 
 @dataclass
@@ -236,7 +250,9 @@ class Burst:
 @dataclass
 class CrcJob:
     ch: Channel
-    owner: tuple
+    client: Client
+    sid: int
+    request: bytes
     seq: int
     handle: Handle
     at: int = 0
@@ -249,6 +265,8 @@ class FtpCounters:
     naks: int = 0
     bytes_sent: int = 0
     sessions_expired: int = 0
+    sessions_reclaimed: int = 0  # idle ones closed for another client's OpenFileRO (ArduPilot's reuse)
+    repeats: int = 0  # requests answered again from the reply cache
     by_error: dict = field(default_factory=dict)
 
 
@@ -256,10 +274,12 @@ class FtpService:
     def __init__(self, vehicle, tree: Tree) -> None:
         self.v = vehicle
         self.tree = tree
-        self.sessions: dict[int, Session] = {}
-        self.crc_jobs: list[CrcJob] = []
+        self.sessions: dict[tuple, Session] = {}  # (client, session ID) -> the file it has open
+        self.crc_jobs: dict[tuple, CrcJob] = {}  # (client, session ID) -> a CRC32 of a large file under way
         self.counters = FtpCounters()
-        self._last: dict[tuple, tuple[bytes, bytes]] = {}  # owner -> (request payload, reply payload)
+        # (client, session ID) -> (request, reply): the last answer on that session, sent again for a
+        # repeated request; least recently used first
+        self._replies: dict[tuple, tuple[bytes, bytes]] = {}
 
     def handlers(self) -> dict:
         return {"FILE_TRANSFER_PROTOCOL": self._on_ftp}
@@ -270,8 +290,8 @@ class FtpService:
         return self.counters.naks - self.counters.by_error.get(EOF, 0)
 
     # ---- replies -------------------------------------------------------------------------------
-    def _send(self, ch: Channel, owner: tuple, payload: bytes) -> None:
-        self.v.send(ch, M.MAVLink_file_transfer_protocol_message(0, owner[1], owner[2],
+    def _send(self, ch: Channel, client: Client, payload: bytes) -> None:
+        self.v.send(ch, M.MAVLink_file_transfer_protocol_message(0, client[1], client[2],
                                                                  list(payload.ljust(PAYLOAD, b"\0"))))
 
     @staticmethod
@@ -279,11 +299,13 @@ class FtpService:
               burst_complete: int = 0) -> bytes:
         return HEADER.pack(seq & 0xFFFF, session, opcode, len(data), req, burst_complete, 0, offset) + data
 
-    def _reply(self, ch, owner, request: bytes, payload: bytes) -> None:
-        self._last[owner] = (request, payload)
-        while len(self._last) > REPLAY_KEEP:
-            self._last.pop(next(iter(self._last)))
-        self._send(ch, owner, payload)
+    def _reply(self, ch, client: Client, sid: int, request: bytes, payload: bytes) -> None:
+        key = (client, sid)
+        self._replies.pop(key, None)
+        self._replies[key] = (request, payload)
+        while len(self._replies) > REPLAY_KEEP:
+            self._replies.pop(next(iter(self._replies)))
+        self._send(ch, client, payload)
 
     def _nak(self, seq: int, session: int, req: int, code: int, err: int | None = None) -> bytes:
         self.counters.naks += 1
@@ -295,24 +317,30 @@ class FtpService:
         payload = bytes(msg.payload)
         if len(payload) < HEADER.size:
             payload = payload.ljust(HEADER.size, b"\0")
-        seq, session, opcode, size, _req, _bc, _pad, offset = HEADER.unpack_from(payload)
+        seq, sid, opcode, size, _req, _bc, _pad, offset = HEADER.unpack_from(payload)
         if opcode in (ACK, NAK):  # a reply, not a request
             return
-        owner = (id(ch), msg.get_srcSystem(), msg.get_srcComponent())
+        client = (id(ch), msg.get_srcSystem(), msg.get_srcComponent())
         self.counters.requests += 1
         self._expire(now_s)
         request = payload[:HEADER.size + min(size, DATA_MAX)]
-        last = self._last.get(owner)
+        key = (client, sid)
+        last = self._replies.get(key)
         if last is not None and last[0] == request and opcode != BURST:  # repeated: the same answer
-            self._send(ch, owner, last[1])
+            self.counters.repeats += 1
+            self._send(ch, client, last[1])
+            return
+        job = self.crc_jobs.get(key)
+        if job is not None and job.request == request:  # repeated while its CRC is still being computed
+            self.counters.repeats += 1
             return
         if size > DATA_MAX:
-            self._reply(ch, owner, request, self._nak(seq, session, opcode, INVALID_DATA_SIZE))
+            self._reply(ch, client, sid, request, self._nak(seq, sid, opcode, INVALID_DATA_SIZE))
             return
         data = payload[HEADER.size:HEADER.size + size]
-        reply = self._handle(ch, owner, seq, session, opcode, size, offset, data, now_s)
+        reply = self._handle(ch, client, seq, sid, opcode, size, offset, data, request, now_s)
         if reply is not None:
-            self._reply(ch, owner, request, reply)
+            self._reply(ch, client, sid, request, reply)
 
     def _path(self, data: bytes) -> str | None:
         raw = data.split(b"\0", 1)[0]
@@ -321,35 +349,34 @@ class FtpService:
         except UnicodeDecodeError:
             return None
 
-    def _session(self, owner: tuple, sid: int, now_s: float) -> Session | None:
-        s = self.sessions.get(sid)
-        if s is None or s.owner != owner:
-            return None
-        s.used_s = now_s
+    def _session(self, client: Client, sid: int, now_s: float) -> Session | None:
+        s = self.sessions.get((client, sid))
+        if s is not None:
+            s.used_s = now_s
         return s
 
-    def _handle(self, ch, owner, seq, sid, opcode, size, offset, data, now_s) -> bytes | None:
+    def _handle(self, ch, client, seq, sid, opcode, size, offset, data, request, now_s) -> bytes | None:
         if opcode == NONE:
             return self._pack(seq + 1, sid, ACK, opcode)
         if opcode in WRITES:
             return self._nak(seq, sid, opcode, FILE_PROTECTED)
         if opcode == TERMINATE:
-            s = self._session(owner, sid, now_s)
-            if s is None:
+            if self._session(client, sid, now_s) is None:
                 return self._nak(seq, sid, opcode, INVALID_SESSION)
-            self._close(sid)
+            self._close((client, sid))
             return self._pack(seq + 1, sid, ACK, opcode)
-        if opcode == RESET:
-            for s in [s for s in self.sessions.values() if s.owner == owner]:
-                self._close(s.sid)
-            self.crc_jobs = [j for j in self.crc_jobs if j.owner != owner]
+        if opcode == RESET:  # the sender's own sessions, every one (ArduPilot's rule)
+            for key in [k for k in self.sessions if k[0] == client]:
+                self._close(key)
+            for key in [k for k in self.crc_jobs if k[0] == client]:
+                self.crc_jobs.pop(key).handle.close()
             return self._pack(seq + 1, sid, ACK, opcode)
         if opcode in (LIST, LIST_WITH_TIME):
             return self._list(seq, sid, opcode, offset, data)
         if opcode == OPEN_RO:
-            return self._open(ch, owner, seq, sid, data, now_s)
+            return self._open(ch, client, seq, sid, data, now_s)
         if opcode == READ:
-            s = self._session(owner, sid, now_s)
+            s = self._session(client, sid, now_s)
             if s is None:
                 return self._nak(seq, sid, opcode, INVALID_SESSION)
             s.burst = None
@@ -359,7 +386,7 @@ class FtpService:
             self.counters.bytes_sent += len(chunk)
             return self._pack(seq + 1, sid, ACK, opcode, offset, chunk)
         if opcode == BURST:
-            s = self._session(owner, sid, now_s)
+            s = self._session(client, sid, now_s)
             if s is None:
                 return self._nak(seq, sid, opcode, INVALID_SESSION)
             if offset >= s.handle.size:
@@ -368,7 +395,7 @@ class FtpService:
             s.burst = Burst(seq + 1, offset, min(size or DATA_MAX, DATA_MAX), BURST_PACKETS)
             return None  # the data is the answer, from transmit
         if opcode == CRC32:
-            return self._crc(ch, owner, seq, sid, data)
+            return self._crc(ch, client, seq, sid, data, request)
         return self._nak(seq, sid, opcode, UNKNOWN_COMMAND)
 
     def _list(self, seq, sid, opcode, offset, data) -> bytes:
@@ -406,21 +433,32 @@ class FtpService:
             return None, FAIL_ERRNO
         return entry, 0
 
-    def _open(self, ch, owner, seq, sid, data, now_s) -> bytes:
+    def _open(self, ch, client, seq, sid, data, now_s) -> bytes:
         entry, code = self._entry_for(data)
         if entry is None:
             return self._nak(seq, sid, OPEN_RO, code, errno.EISDIR if code == FAIL_ERRNO else None)
-        if len(self.sessions) >= MAX_SESSIONS:
+        if (client, sid) in self.sessions:  # one file per session: close it first (ArduPilot's Fail)
+            return self._nak(seq, sid, OPEN_RO, FAIL)
+        if len(self.sessions) >= MAX_SESSIONS and not self._reclaim(now_s):
             return self._nak(seq, sid, OPEN_RO, NO_SESSIONS)
         try:
             handle = Handle(entry)
         except OSError:
             return self._nak(seq, sid, OPEN_RO, FILE_NOT_FOUND)
-        new = next(i for i in range(MAX_SESSIONS) if i not in self.sessions)
-        self.sessions[new] = Session(new, owner, ch, handle, now_s)
-        return self._pack(seq + 1, new, ACK, OPEN_RO, 0, struct.pack("<I", handle.size & 0xFFFFFFFF))
+        self.sessions[(client, sid)] = Session(client, sid, ch, handle, now_s)
+        return self._pack(seq + 1, sid, ACK, OPEN_RO, 0, struct.pack("<I", handle.size & 0xFFFFFFFF))
 
-    def _crc(self, ch, owner, seq, sid, data) -> bytes | None:
+    def _reclaim(self, now_s: float) -> bool:
+        """Close the session idle longest if it has been idle RECLAIM_IDLE_S (ArduPilot reuses such a
+        slot for a new client); whether one was."""
+        oldest = min(self.sessions.values(), key=lambda s: s.used_s)
+        if now_s - oldest.used_s < RECLAIM_IDLE_S:
+            return False
+        self.counters.sessions_reclaimed += 1
+        self._close(oldest.key)
+        return True
+
+    def _crc(self, ch, client, seq, sid, data, request) -> bytes | None:
         entry, code = self._entry_for(data)
         if entry is None:
             return self._nak(seq, sid, CRC32, code, errno.EISDIR if code == FAIL_ERRNO else None)
@@ -431,15 +469,17 @@ class FtpService:
         if handle.data is not None:
             handle.close()
             return self._pack(seq + 1, sid, ACK, CRC32, 0, struct.pack("<I", mavlink_crc32(handle.data)))
-        self.crc_jobs = [j for j in self.crc_jobs if j.owner != owner]  # one per client
-        for job in self.crc_jobs[MAX_SESSIONS - 1:]:
-            job.handle.close()
-        self.crc_jobs = self.crc_jobs[:MAX_SESSIONS - 1]
-        self.crc_jobs.append(CrcJob(ch, owner, seq, handle))
+        key = (client, sid)
+        old = self.crc_jobs.pop(key, None)  # one per session: a new request replaces it
+        if old is not None:
+            old.handle.close()
+        while len(self.crc_jobs) >= MAX_SESSIONS:  # bounded: the oldest gives way
+            self.crc_jobs.pop(next(iter(self.crc_jobs))).handle.close()
+        self.crc_jobs[key] = CrcJob(ch, client, sid, request, seq, handle)
         return None
 
-    def _close(self, sid: int) -> None:
-        s = self.sessions.pop(sid, None)
+    def _close(self, key: tuple) -> None:
+        s = self.sessions.pop(key, None)
         if s is not None:
             s.handle.close()
 
@@ -447,23 +487,23 @@ class FtpService:
         for s in list(self.sessions.values()):
             if now_s - s.used_s > SESSION_TIMEOUT_S or s.ch.closed:
                 self.counters.sessions_expired += 1
-                self._close(s.sid)
+                self._close(s.key)
 
     # ---- output --------------------------------------------------------------------------------
     def transmit(self, now_s: float, budget) -> None:
         if not self.sessions and not self.crc_jobs:
             return
         self._expire(now_s)
-        for job in list(self.crc_jobs):
+        for key, job in list(self.crc_jobs.items()):
             piece = job.handle.read(job.at, CRC_SLICE)
             job.crc = mavlink_crc32(piece, job.crc)
             job.at += len(piece)
             if job.at >= job.handle.size or not piece:
-                self.crc_jobs.remove(job)
+                del self.crc_jobs[key]
                 job.handle.close()
                 if not job.ch.closed:
-                    payload = self._pack(job.seq + 1, 0, ACK, CRC32, 0, struct.pack("<I", job.crc))
-                    self._send(job.ch, job.owner, payload)
+                    payload = self._pack(job.seq + 1, job.sid, ACK, CRC32, 0, struct.pack("<I", job.crc))
+                    self._reply(job.ch, job.client, job.sid, job.request, payload)
         for s in list(self.sessions.values()):
             b = s.burst
             while b is not None and b.left > 0 and budget.take(b.chunk + 32):
@@ -471,7 +511,7 @@ class FtpService:
                 at_end = b.offset + len(chunk) >= s.handle.size or not chunk
                 b.left -= 1
                 last = at_end or b.left == 0
-                self._send(s.ch, s.owner, self._pack(b.seq, s.sid, ACK, BURST, b.offset, chunk, int(last)))
+                self._send(s.ch, s.client, self._pack(b.seq, s.sid, ACK, BURST, b.offset, chunk, int(last)))
                 self.counters.bytes_sent += len(chunk)
                 b.seq += 1
                 b.offset += len(chunk)

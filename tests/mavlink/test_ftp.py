@@ -244,33 +244,97 @@ def test_a_session_belongs_to_the_client_that_opened_it(vehicle):
     other.c.close()
 
 
-def test_sessions_are_bounded_and_a_stalled_one_times_out(vehicle):
+def test_sessions_are_bounded_an_idle_one_gives_way_and_a_stalled_one_times_out(vehicle):
     emu, f, tmp = vehicle
-    sids = [f.ask(F.OPEN_RO, data=b"/metadata/general.json").session for _ in range(F.MAX_SESSIONS)]
-    assert len(set(sids)) == F.MAX_SESSIONS
-    assert f.ask(F.OPEN_RO, data=b"/metadata/general.json").error == F.NO_SESSIONS
+    sids = list(range(10, 10 + F.MAX_SESSIONS))  # chosen by the client, as MAVProxy does
+    for sid in sids:
+        r = f.ask(F.OPEN_RO, session=sid, data=b"/metadata/general.json")
+        assert (r.opcode, r.session) == (F.ACK, sid)
+    r = f.ask(F.OPEN_RO, session=99, data=b"/metadata/general.json")
+    assert (r.opcode, r.error, r.session) == (F.NAK, F.NO_SESSIONS, 99)  # all in use, none idle
+    f.c.step(F.RECLAIM_IDLE_S / 2)
+    for sid in sids[1:]:  # all but the first in use again
+        assert f.ask(F.READ, session=sid, size=10).opcode == F.ACK
+    f.c.step(F.RECLAIM_IDLE_S / 2 + 0.2)
+    assert f.ask(F.OPEN_RO, session=99, data=b"/metadata/general.json").opcode == F.ACK  # the idle one gave way
+    assert f.ask(F.READ, session=sids[0], size=10).error == F.INVALID_SESSION
+    assert emu.vehicle.ftp.counters.sessions_reclaimed == 1
     f.c.step(F.SESSION_TIMEOUT_S / 2)
-    assert f.ask(F.READ, session=sids[0], size=10).opcode == F.ACK  # in use: kept
+    assert f.ask(F.READ, session=99, size=10).opcode == F.ACK  # in use: kept
     f.c.step(F.SESSION_TIMEOUT_S / 2 + 0.5)
-    r = f.ask(F.OPEN_RO, data=b"/metadata/general.json")  # the stalled ones have timed out
-    assert r.opcode == F.ACK and r.session != sids[0]
-    stalled = [s for s in sids[1:] if s != r.session]
-    assert all(f.ask(F.READ, session=s, size=10).error == F.INVALID_SESSION for s in stalled)
-    assert emu.vehicle.ftp.counters.sessions_expired >= F.MAX_SESSIONS - 1
+    assert f.ask(F.READ, session=99, size=10).opcode == F.ACK
+    assert all(f.ask(F.READ, session=s, size=10).error == F.INVALID_SESSION for s in sids[1:])  # timed out
+    assert emu.vehicle.ftp.counters.sessions_expired == F.MAX_SESSIONS - 1
+    assert list(emu.vehicle.ftp.sessions) == [(next(iter(emu.vehicle.ftp.sessions))[0], 99)]
+
+
+def test_a_session_holds_one_file(vehicle):
+    emu, f, tmp = vehicle
+    assert f.ask(F.OPEN_RO, session=5, data=b"/params/vehicle.parm").opcode == F.ACK
+    r = f.ask(F.OPEN_RO, session=5, data=b"/metadata/general.json")  # a new request, not a repeat
+    assert (r.opcode, r.error, r.session) == (F.NAK, F.FAIL, 5)  # ArduPilot's answer
+    assert f.ask(F.TERMINATE, session=5).opcode == F.ACK
+    assert f.ask(F.OPEN_RO, session=5, data=b"/metadata/general.json").opcode == F.ACK
+    assert len(emu.vehicle.ftp.sessions) == 1
+
+
+def test_two_clients_choosing_the_same_session_id_each_read_their_own_file(vehicle):
+    """MAVSDK always uses session 0; so may another client: the sessions are each client's own."""
+    emu, f, tmp = vehicle
+    other = FtpClient(MavClient(emu, sysid=245, compid=190))
+    other.c.wait("HEARTBEAT")
+    a = f.ask(F.OPEN_RO, session=0, data=b"/params/vehicle.parm")
+    b = other.ask(F.OPEN_RO, session=0, data=b"/metadata/general.json")
+    assert a.opcode == b.opcode == F.ACK and a.session == b.session == 0
+    want_a, want_b = (tmp / "vehicle.parm").read_bytes(), emu.vehicle.metadata.files["general.json"]
+    assert struct.unpack("<I", a.data)[0] == len(want_a) and struct.unpack("<I", b.data)[0] == len(want_b)
+    got_a, got_b = f.ask(F.READ, session=0, size=239), other.ask(F.READ, session=0, size=239)
+    assert got_a.data == want_a[:239] and got_b.data == want_b[:239]
+    other.ask(F.RESET)  # the other client's sessions only
+    assert other.ask(F.READ, session=0, size=10).error == F.INVALID_SESSION
+    assert f.ask(F.READ, session=0, size=10).opcode == F.ACK
+    other.c.close()
+
+
+def test_every_reply_carries_the_requests_session(vehicle):
+    """MAVProxy routes replies by their session byte: a NAK, a listing, a CRC32 (of a host file,
+    computed over ticks, and of a generated one) all come back on the session asked on."""
+    emu, f, tmp = vehicle
+    tlog = (tmp / "logs" / "run-0001" / "mavlink.tlog").read_bytes()
+    for sid in (0, 98, 255):
+        assert f.ask(F.LIST, session=sid, data=b"/").session == sid
+        assert f.ask(F.OPEN_RO, session=sid, data=b"/nope").session == sid
+        assert f.ask(42, session=sid).session == sid
+        assert f.ask(F.CREATE, session=sid, data=b"/x").session == sid
+        r = f.ask(F.CRC32, session=sid, data=b"/logs/run-0001/mavlink.tlog")
+        assert (r.opcode, r.session, struct.unpack("<I", r.data)[0]) == (F.ACK, sid, F.mavlink_crc32(tlog))
+        r = f.ask(F.CRC32, session=sid, data=b"/metadata/general.json")
+        assert (r.opcode, r.session) == (F.ACK, sid)
+        assert f.ask(F.NONE, session=sid).session == sid
+        assert f.ask(F.RESET, session=sid).session == sid
 
 
 def test_a_repeated_request_is_answered_again_not_acted_on_twice(vehicle):
     emu, f, tmp = vehicle
-    r1 = f.ask(F.OPEN_RO, data=b"/params/vehicle.parm", seq=7)
-    r2 = f.ask(F.OPEN_RO, data=b"/params/vehicle.parm", seq=7)  # the reply was lost: asked again
-    assert r1 == r2 and len(emu.vehicle.ftp.sessions) == 1
+    r1 = f.ask(F.OPEN_RO, session=42, data=b"/params/vehicle.parm", seq=7)
+    for _ in range(3):  # the reply was lost: asked again, with the same sequence number
+        r2 = f.ask(F.OPEN_RO, session=42, data=b"/params/vehicle.parm", seq=7)
+        assert r1 == r2
+    assert len(emu.vehicle.ftp.sessions) == 1 and emu.vehicle.ftp.counters.repeats == 3
+    read = f.ask(F.READ, session=42, size=50, seq=8)
+    assert f.ask(F.READ, session=42, size=50, seq=8) == read
+    r = f.ask(F.CRC32, session=42, data=b"/logs/run-0001/mavlink.tlog", seq=9)
+    assert f.ask(F.CRC32, session=42, data=b"/logs/run-0001/mavlink.tlog", seq=9) == r
+    assert f.ask(F.TERMINATE, session=42, seq=10).opcode == F.ACK
+    assert f.ask(F.TERMINATE, session=42, seq=10).opcode == F.ACK  # the same ACK, not InvalidSession
+    assert not emu.vehicle.ftp.sessions
 
 
 def test_a_burst_ends_with_burst_complete_and_then_eof(vehicle):
     emu, f, tmp = vehicle
-    r = f.ask(F.OPEN_RO, data=b"/metadata/parameters.json")
+    r = f.ask(F.OPEN_RO, session=1, data=b"/metadata/parameters.json")
     sid, size = r.session, struct.unpack("<I", r.data)[0]
-    assert size > F.BURST_PACKETS * 100
+    assert sid == 1 and size > F.BURST_PACKETS * 100
     f.c.mark()
     seq = f.send(F.BURST, session=sid, offset=0, size=100)
     f.c.step(1.0)
@@ -279,5 +343,6 @@ def test_a_burst_ends_with_burst_complete_and_then_eof(vehicle):
     assert [x.seq for x in got] == list(range(seq + 1, seq + 1 + F.BURST_PACKETS))
     assert [x.burst_complete for x in got] == [0] * (F.BURST_PACKETS - 1) + [1]
     assert [x.offset for x in got] == list(range(0, 100 * F.BURST_PACKETS, 100))
+    assert {x.session for x in got} == {1}
     data = f.fetch("/metadata/parameters.json", burst=True)
     assert data == emu.vehicle.metadata.files["parameters.json"]
