@@ -119,6 +119,14 @@ class Console:
         """The first line from now on that contains `text`."""
         return self.expect_re(re.escape(text), timeout).string
 
+    def printed(self) -> list[str]:
+        """Every line MAVProxy has printed so far, those no wait has looked at yet included."""
+        while True:
+            try:
+                self.seen.append(self.lines.get_nowait())
+            except queue.Empty:
+                return self.seen
+
     def close(self) -> None:
         if self.proc.poll() is None:
             try:

@@ -225,7 +225,7 @@ class CommandService:
     def _request_message(self, ch, p: Params7, msg) -> Outcome:
         if not math.isfinite(p.p1):
             return Outcome(DENIED, f"param1 message id {p.p1!r}")
-        replies = self.v.telemetry.on_request(int(p.p1), p.p2)
+        replies = self.v.telemetry.on_request(int(p.p1), p.p2, ch)
         if replies is None:
             return Outcome(UNSUPPORTED)
         if not replies:
@@ -233,7 +233,7 @@ class CommandService:
         return Outcome(ACCEPTED, replies=tuple(replies))
 
     def _request_capabilities(self, ch, p: Params7, msg) -> Outcome:
-        return Outcome(ACCEPTED, replies=(self.v.identity.autopilot_version(),))
+        return Outcome(ACCEPTED, replies=(self.v.identity.autopilot_version(c_cast=self.v.params.c_cast(ch)),))
 
     def _request_protocol_version(self, ch, p: Params7, msg) -> Outcome:
         return Outcome(ACCEPTED, replies=(self.v.identity.protocol_version(),))

@@ -72,6 +72,7 @@ SESSION_TIMEOUT_S = 10.0
 RECLAIM_IDLE_S = 3.0  # a session idle this long gives its slot to a new one (ArduPilot's FTP_SESSION_TIMEOUT)
 BURST_PACKETS = 64
 CRC_SLICE = 256 * 1024  # bytes of a file hashed per tick
+ARDUPILOT_PARAM_FILE = b"@PARAM/param.pck"  # ArduPilot's packed parameters (not in this tree)
 REPLAY_KEEP = 64  # (client, session) pairs whose last reply is kept for a repeated request
 
 
@@ -434,6 +435,8 @@ class FtpService:
         return entry, 0
 
     def _open(self, ch, client, seq, sid, data, now_s) -> bytes:
+        if data.startswith(ARDUPILOT_PARAM_FILE):  # only a client of ArduPilot's conventions asks for it
+            self.v.params.speaks(ch, c_cast=True)  # (MAVProxy, before it lists the parameters): params.py
         entry, code = self._entry_for(data)
         if entry is None:
             return self._nak(seq, sid, OPEN_RO, code, errno.EISDIR if code == FAIL_ERRNO else None)

@@ -100,9 +100,14 @@ class Identity:
         self.git_hash = git_hash()
         self.uid, self.uid2 = hardware_uid(sysid, seed)
 
-    def autopilot_version(self):
+    def autopilot_version(self, c_cast: bool = False):
+        """AUTOPILOT_VERSION; `c_cast`: for a channel answered in the C-cast parameter convention
+        (bridge/mavlink/params.py), whose capability bit it then carries instead of byte-wise's."""
+        caps = CAPABILITIES
+        if c_cast:
+            caps = caps & ~M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
         return M.MAVLink_autopilot_version_message(
-            CAPABILITIES, firmware_version(self.version), 0, 0, 0, custom_version(self.git_hash), [0] * 8, [0] * 8,
+            caps, firmware_version(self.version), 0, 0, 0, custom_version(self.git_hash), [0] * 8, [0] * 8,
             0, 0, self.uid, self.uid2)
 
     def protocol_version(self):

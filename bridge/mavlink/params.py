@@ -1,8 +1,16 @@
 """The MAVLink parameter protocol over the firmware's one parameter table.
 
 * `param_count` is the table's length and indices are table order: both fixed for a firmware.
-* Values go out byte-wise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), as MAVSDK and QGC
-  expect of a generic autopilot: REAL32 as is, INT32 with its bytes in the float.
+* Integer parameters are INT32, and how their value travels in PARAM_VALUE's float depends on
+  the client (docs/ground-station-services.md, "Integer parameters", argues it from the clients'
+  source): byte-wise (its bytes in the float, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), what
+  QGroundControl and MAVSDK decode for a generic autopilot, by default; C-cast (the number as a
+  float, ArduPilot's convention, _C_CAST), what MAVProxy decodes for any autopilot but PX4, on a
+  channel whose client has shown it speaks that convention: it wrote an integer parameter as
+  REAL32 with the number (MAVProxy writes every parameter so), or asked FTP for ArduPilot's
+  parameter file @PARAM/param.pck (MAVProxy does, before it lists the parameters). A byte-wise
+  write of an integer parameter turns the channel back. Every PARAM_VALUE, broadcasts included,
+  goes to each channel in that channel's encoding, and AUTOPILOT_VERSION's capability bit says it.
 * PARAM_SET is decoded by the type it arrives with: an integer type byte-wise (MAVSDK, QGC), REAL32
   by value (MAVProxy sends every parameter as REAL32). A write to a parameter that exists is
   always answered with PARAM_VALUE, broadcast on every link, carrying the old value when the
@@ -25,6 +33,7 @@ from __future__ import annotations
 
 import math
 import struct
+import weakref
 
 from autopilot.params import ParamError
 from bridge.mavlink.dialect import mavlink as M
@@ -38,9 +47,12 @@ _INT_FORMATS = {
 }
 
 
-def encode(value: float | int, integer: bool) -> tuple[float, int]:
-    """(param_value, param_type) for PARAM_VALUE: byte-wise for integers."""
+def encode(value: float | int, integer: bool, c_cast: bool = False) -> tuple[float, int]:
+    """(param_value, param_type) for PARAM_VALUE: an integer byte-wise, or (`c_cast`) as the
+    number; every integer parameter's range lies within ±2**24, where a float32 holds it exactly."""
     if integer:
+        if c_cast:
+            return float(int(value)), MAV_PARAM_TYPE_INT32
         return struct.unpack("<f", struct.pack("<i", int(value)))[0], MAV_PARAM_TYPE_INT32
     return float(value), MAV_PARAM_TYPE_REAL32
 
@@ -87,6 +99,7 @@ class ParamService:
         self.params = vehicle.fw.params
         self.store = store
         self._queue: list[tuple[Channel, int]] = []
+        self._c_cast = weakref.WeakSet()  # channels answered in the C-cast convention (module docstring)
         self.refused = 0
         if store is not None:
             store.warn = lambda text: self.v.statustext("warning", text)
@@ -98,10 +111,27 @@ class ParamService:
             "PARAM_SET": self._on_set,
         }
 
-    def value_message(self, index: int):
+    def c_cast(self, ch: Channel) -> bool:
+        """Whether `ch` is answered in the C-cast convention (else byte-wise)."""
+        return ch in self._c_cast
+
+    def speaks(self, ch: Channel, c_cast: bool) -> None:
+        """The client on `ch` has shown the convention it uses (module docstring)."""
+        if c_cast:
+            self._c_cast.add(ch)
+        else:
+            self._c_cast.discard(ch)
+
+    def value_message(self, index: int, ch: Channel):
+        """PARAM_VALUE of the parameter at `index`, encoded for `ch`."""
         p = self.params.table[index]
-        value, ptype = encode(self.params[p.name], p.integer)
+        value, ptype = encode(self.params[p.name], p.integer, self.c_cast(ch))
         return M.MAVLink_param_value_message(p.name.encode(), value, ptype, len(self.params), index)
+
+    def broadcast_value(self, index: int) -> None:
+        """PARAM_VALUE on every link, each channel in its own encoding."""
+        for ch in self.v.channels:
+            self.v.send(ch, self.value_message(index, ch))
 
     def _on_list(self, ch: Channel, msg, now_s: float) -> None:
         self._queue = [(c, i) for c, i in self._queue if c is not ch]
@@ -121,7 +151,7 @@ class ParamService:
                                     f"PARAM_REQUEST_READ: no parameter {name!r}")
                 return
             index = self.params.index(name)
-        self.v.send(ch, self.value_message(index))
+        self.v.send(ch, self.value_message(index, ch))
 
     def _on_set(self, ch: Channel, msg, now_s: float) -> None:
         name = _name(msg.param_id)
@@ -130,6 +160,10 @@ class ParamService:
             self.v.refusal_text(("PARAM_SET", "unknown", name), f"PARAM_SET {name!r}: no such parameter")
             return
         p = self.params.definition(name)
+        if p.integer and msg.param_type in _INT_FORMATS:  # the byte-wise convention (QGC, MAVSDK)
+            self.speaks(ch, c_cast=False)
+        elif p.integer and msg.param_type == M.MAV_PARAM_TYPE_REAL32:  # the number: C-cast (MAVProxy)
+            self.speaks(ch, c_cast=True)
         try:
             number = decode(msg.param_value, msg.param_type)
             if msg.param_type != M.MAV_PARAM_TYPE_REAL32 and not p.integer:
@@ -145,7 +179,7 @@ class ParamService:
                 # NaN, inf and -inf each a reason of their own: a NaN right after an out-of-range
                 # value (or the other way round) is a different mistake, said, not held back as a repeat
                 self._refuse(name, e.reason if math.isfinite(number) else f"{e.reason} {number}", str(e))
-        self.v.broadcast(self.value_message(self.params.index(name)))
+        self.broadcast_value(self.params.index(name))
 
     def write(self, name: str, value, *, announce: bool = True, pin: bool = True) -> None:
         """Set `name` as an accepted PARAM_SET does: stored for the next start, said so if it takes
@@ -173,7 +207,7 @@ class ParamService:
         if self.params.definition(name).reboot_required and x != self.params.active(name):
             self.v.statustext("notice", f"{name} takes effect after a restart")
         if announce and self.params.version != version:
-            self.v.broadcast(self.value_message(self.params.index(name)))
+            self.broadcast_value(self.params.index(name))
 
     def _refuse(self, name: str, reason: str, text: str) -> None:
         self.refused += 1
@@ -184,4 +218,4 @@ class ParamService:
         for _ in range(min(PER_TICK, len(self._queue))):
             ch, index = self._queue.pop(0)
             if not ch.closed:
-                self.v.send(ch, self.value_message(index))
+                self.v.send(ch, self.value_message(index, ch))

@@ -154,10 +154,10 @@ class Telemetry:
                 for msg in (built if isinstance(built, list) else (built,)):
                     self.v.broadcast(msg)
 
-    def on_request(self, msg_id: int, param2: float) -> list | None:
-        """Messages for REQUEST_MESSAGE, or None if that message cannot be requested."""
+    def on_request(self, msg_id: int, param2: float, ch) -> list | None:
+        """Messages for REQUEST_MESSAGE from channel `ch`, or None if that message cannot be requested."""
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return [self.v.identity.autopilot_version()]
+            return [self.v.identity.autopilot_version(c_cast=self.v.params.c_cast(ch))]
         if msg_id == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
             return [self.v.identity.protocol_version()]
         extra = self.v.requestable.get(msg_id)
@@ -170,7 +170,7 @@ class Telemetry:
             return self.v.available_modes_messages(index)
         if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
             index = int(param2) if math.isfinite(param2) else -1
-            return [self.v.params.value_message(index)] if 0 <= index < len(self.params) else []
+            return [self.v.params.value_message(index, ch)] if 0 <= index < len(self.params) else []
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return [self.v.heartbeat_message()]
         build = self._builders.get(msg_id)

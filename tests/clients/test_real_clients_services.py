@@ -177,3 +177,74 @@ def test_mavproxy_log_list_and_log_download_fetch_a_run(tmp_path):
     data = (tmp_path / "run1.tar").read_bytes()
     assert len(data) == size
     assert "mavlink.tlog" in members_match_the_run(data, logs / "run-0001")
+
+
+def _another_value(p) -> int:
+    """An allowed value of integer parameter `p` other than its default (the next choice, or one up)."""
+    if p.choices:
+        keys = sorted(p.choices)
+        return keys[(keys.index(p.default) + 1) % len(keys)]
+    return p.default + 1 if p.default + 1 <= p.max else p.default - 1
+
+
+def _mavproxy_value(mp: Console, name: str, want: float, timeout: float = 30.0) -> str:
+    """`param fetch NAME` until MAVProxy prints `want` for it (a set goes out from MAVProxy's idle
+    loop, so a fetch may overtake it); the line it printed."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        mp.send(f"param fetch {name}")
+        line = mp.expect_re(rf"\b{name} = (\S+)", timeout=deadline - time.monotonic())
+        if float(line.group(1)) == want:
+            return line.string
+    raise AssertionError(f"MAVProxy never read {name} = {want}")
+
+
+def test_mavproxy_shows_sets_saves_and_loads_every_integer_parameter_exactly(tmp_path):
+    """MAVProxy 1.8.75 reads a PARAM_VALUE's number for any autopilot but PX4 (mavproxy_param.py,
+    handle_px4_param_value) and writes every parameter as REAL32: the vehicle answers its channel
+    C-cast (bridge/mavlink/params.py). Every integer parameter: `param show` its value, `param set`
+    another, `param save` a file holding the new values, back to the defaults, and `param load`
+    of the saved file brings the new values back, on the vehicle and in its stored file."""
+    from autopilot.params import PARAMS
+    from bridge.files import params as paramfile
+
+    ints = [p for p in PARAMS if p.integer]
+    assert len(ints) == 17
+    new = {p.name: _another_value(p) for p in ints if not p.readonly}
+    port = free_port()
+    v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", speedup=2.0, duration=900.0)
+    mp = Console(f"tcp:127.0.0.1:{port}", "--no-state", cwd=tmp_path)
+    saved = tmp_path / "mavproxy.parm"
+    try:
+        mp.expect("Detected vehicle 1:1")
+        mp.expect(f"Received {len(PARAMS)} parameters", timeout=60)
+        for p in ints:
+            mp.send(f"param show {p.name}")
+            shown = mp.expect_re(rf"\b{p.name}\s+(\S+)$")
+            assert float(shown.group(1)) == p.default, shown.string  # not 7.0e-44
+        for name, value in new.items():
+            mp.send(f"param set {name} {value}")
+            _mavproxy_value(mp, name, value)
+        mp.send(f"param save {saved}")
+        mp.expect(f"Saved {len(PARAMS)} parameters to {saved}")
+        lines = dict(line.split() for line in saved.read_text().splitlines() if line.strip())
+        assert {n: float(lines[n]) for n in new} == new  # "CTL_TYPE 1.000000", not 0.000000
+        assert float(lines["SYS_PARAM_VER"]) == next(p.default for p in ints if p.readonly)
+        for p in ints:
+            if not p.readonly:
+                mp.send(f"param set {p.name} {p.default}")
+                _mavproxy_value(mp, p.name, p.default)
+        assert all(paramfile.read(v.params)[p.name] == p.default for p in ints if not p.readonly)
+        mp.send(f"param load {saved}")
+        mp.expect(f"Loaded {len(PARAMS)} parameters from {saved} (changed {len(new)})")
+        for name, value in new.items():
+            _mavproxy_value(mp, name, value)
+    finally:
+        mp.close()
+        out = v.stop()
+    assert not [line for line in mp.printed() if "Failed to set" in line]
+    stored = paramfile.read(v.params)
+    assert {n: stored[n] for n in new} == new
+    assert "takes effect after a restart" in out  # LOOP_RATE_HZ, the node and system IDs

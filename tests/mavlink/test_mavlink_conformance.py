@@ -161,7 +161,8 @@ def test_refused_param_set_answers_the_old_value_and_says_why(mav_client, name, 
     if name != b"NO_SUCH_PARAM":
         (v,) = [m for m in c.messages("PARAM_VALUE") if m.param_id == name.decode()]
         p = c.emu.params.definition(name.decode())
-        got = f2i(v.param_value) if p.integer else v.param_value
+        # an integer parameter written as REAL32 (MAVProxy's way) is answered with the number (C-cast)
+        got = f2i(v.param_value) if p.integer and ptype != M.MAV_PARAM_TYPE_REAL32 else v.param_value
         assert got == pytest.approx(old[name.decode()])
 
 

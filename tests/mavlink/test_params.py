@@ -410,3 +410,76 @@ def test_a_reset_whose_save_failed_is_saved_at_close(tmp_path):
     finally:
         emu.close()
     assert paramfile.read(store) == {}
+
+
+# ---- integer parameters: each client answered in the convention it speaks --------------------
+
+def f2i(x: float) -> int:
+    return struct.unpack("<i", struct.pack("<f", x))[0]
+
+
+def _capabilities(c: MavClient) -> int:
+    c.mark()
+    c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    return c.wait("AUTOPILOT_VERSION").capabilities
+
+
+def _read(c: MavClient, name: str):
+    c.mark()
+    c.mav.param_request_read_send(1, 1, name.encode(), -1)
+    return c.wait("PARAM_VALUE", lambda m: m.param_id == name)
+
+
+def test_integer_parameters_go_byte_wise_until_a_client_writes_one_as_a_number_and_then_c_cast(tmp_path):
+    """QGC and MAVSDK decode a generic autopilot's integers byte-wise; MAVProxy reads the number
+    (C-cast) and writes every parameter as REAL32. Each channel is answered as its client speaks,
+    broadcasts too, and AUTOPILOT_VERSION's capability bit says which."""
+    bytewise, c_cast = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    with stored_vehicle(tmp_path / "p.parm") as (emu, qgc):
+        mavproxy = MavClient(emu, sysid=255, compid=230)
+        try:
+            for c in (qgc, mavproxy):
+                v = _read(c, "LOOP_RATE_HZ")
+                assert (v.param_type, f2i(v.param_value)) == (M.MAV_PARAM_TYPE_INT32, 50)
+                assert _capabilities(c) & (bytewise | c_cast) == bytewise
+            qgc.mark()
+            mavproxy.mark()
+            mavproxy.mav.param_set_send(1, 1, b"FS_MISSED", 7.0, M.MAV_PARAM_TYPE_REAL32)  # MAVProxy's write
+            echo = mavproxy.wait("PARAM_VALUE", lambda m: m.param_id == "FS_MISSED")
+            assert (echo.param_type, echo.param_value) == (M.MAV_PARAM_TYPE_INT32, 7.0) and emu.params["FS_MISSED"] == 7
+            seen = qgc.wait("PARAM_VALUE", lambda m: m.param_id == "FS_MISSED")  # the broadcast, byte-wise there
+            assert (seen.param_type, f2i(seen.param_value)) == (M.MAV_PARAM_TYPE_INT32, 7)
+            assert _read(mavproxy, "LOOP_RATE_HZ").param_value == 50.0
+            assert f2i(_read(qgc, "LOOP_RATE_HZ").param_value) == 50
+            assert _capabilities(mavproxy) & (bytewise | c_cast) == c_cast
+            assert _capabilities(qgc) & (bytewise | c_cast) == bytewise
+            mavproxy.mark()
+            mavproxy.mav.param_request_list_send(1, 1)
+            mavproxy.step(1.0)
+            listed = {m.param_id: m for m in mavproxy.messages("PARAM_VALUE")}
+            assert len(listed) == len(emu.params)
+            for p in emu.params.table:
+                m = listed[p.name]
+                assert m.param_type == (M.MAV_PARAM_TYPE_INT32 if p.integer else M.MAV_PARAM_TYPE_REAL32)
+                assert m.param_value == pytest.approx(emu.params[p.name], rel=1e-6), p.name  # the number, every one
+            mavproxy.mav.param_set_send(1, 1, b"FS_MISSED", i2f(4), M.MAV_PARAM_TYPE_INT32)  # byte-wise now: back
+            mavproxy.step(0.2)
+            assert emu.params["FS_MISSED"] == 4 and f2i(_read(mavproxy, "FS_MISSED").param_value) == 4
+        finally:
+            mavproxy.close()
+
+
+def test_a_client_asking_for_ardupilots_parameter_file_is_answered_c_cast(tmp_path):
+    """MAVProxy asks FTP for @PARAM/param.pck before it lists the parameters (not in the tree:
+    NAK FileNotFound); only a client of ArduPilot's conventions does, and those read the number."""
+    from bridge.mavlink import ftp as F
+
+    with stored_vehicle(tmp_path / "p.parm") as (emu, c):
+        path = b"@PARAM/param.pck?withdefaults=1"
+        payload = F.HEADER.pack(0, 77, F.OPEN_RO, len(path), 0, 0, 0, 0) + path
+        c.mark()
+        c.mav.file_transfer_protocol_send(0, 1, 1, list(payload.ljust(251, b"\0")))
+        r = c.wait("FILE_TRANSFER_PROTOCOL")
+        assert bytes(r.payload)[3] == F.NAK and bytes(r.payload)[12] == F.FILE_NOT_FOUND
+        v = _read(c, "CTL_TYPE")
+        assert (v.param_type, v.param_value) == (M.MAV_PARAM_TYPE_INT32, 2.0)
