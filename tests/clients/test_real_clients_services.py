@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from bridge.files import params as paramfile
 from bridge.mavlink import identity
 from realclients import Console, Inbox, Vehicle, free_port
 
@@ -208,7 +209,6 @@ def test_mavproxy_shows_sets_saves_and_loads_every_integer_parameter_exactly(tmp
     another, `param save` a file holding the new values, back to the defaults, and `param load`
     of the saved file brings the new values back, on the vehicle and in its stored file."""
     from autopilot.params import PARAMS
-    from bridge.files import params as paramfile
 
     ints = [p for p in PARAMS if p.integer]
     assert len(ints) == 17
@@ -248,3 +248,37 @@ def test_mavproxy_shows_sets_saves_and_loads_every_integer_parameter_exactly(tmp
     stored = paramfile.read(v.params)
     assert {n: stored[n] for n in new} == new
     assert "takes effect after a restart" in out  # LOOP_RATE_HZ, the node and system IDs
+
+
+def test_mavsdk_reads_and_sets_every_integer_parameter_exactly_while_mavproxy_is_connected(tmp_path):
+    """MAVSDK decodes a generic autopilot's integers byte-wise (mavlink_parameter_client.cpp:
+    Conversion::Cast only for ArduPilot); MAVProxy, on its own link at the same time, the number.
+    Both read every integer parameter exactly, MAVSDK's writes included."""
+    from autopilot.params import PARAMS
+    from mavsdk.plugins.param import Param
+
+    ints = [p for p in PARAMS if p.integer]
+    udp, tcp = free_port(socket.SOCK_DGRAM), free_port()
+    v = Vehicle(tmp_path, "--mavlink", f"udpout:127.0.0.1:{udp}", "--mavlink", f"tcpin:127.0.0.1:{tcp}",
+                speedup=2.0, duration=900.0)
+    mp = Console(f"tcp:127.0.0.1:{tcp}", "--no-state", cwd=tmp_path)
+    sdk = None
+    try:
+        mp.expect("Detected vehicle 1:1")
+        mp.expect(f"Received {len(PARAMS)} parameters", timeout=60)  # its channel is C-cast from now on
+        sdk, system = _mavsdk(udp)
+        param = Param(system)
+        for p in ints:
+            assert param.get_param_int(p.name) == p.default, p.name
+        changed = {p.name: _another_value(p) for p in ints if not p.readonly}
+        for name, value in changed.items():
+            param.set_param_int(name, value)  # raises ParamError unless the vehicle's answer matches
+            assert param.get_param_int(name) == value
+        for name, value in changed.items():
+            _mavproxy_value(mp, name, value)  # and MAVProxy reads MAVSDK's writes exactly
+    finally:
+        if sdk is not None:
+            sdk.destroy()
+        mp.close()
+        v.stop()
+    assert {n: paramfile.read(v.params)[n] for n in changed} == changed
