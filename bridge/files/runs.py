@@ -216,7 +216,8 @@ def read_regular(path: Path, offset: int, count: int) -> bytes:
 
 @dataclass(frozen=True)
 class LogEntry:
-    log_id: int  # 1..N, as ArduPilot numbers them (MAVSDK expects ids 1..num_logs or 0..num_logs-1)
+    log_id: int  # 0..N-1: the log protocol's IDs for a generic autopilot, as PX4 numbers them (ArduPilot's
+    # are 1..N, and QGroundControl's LogDownloadController adds that offset for ArduPilot only)
     number: int  # the run's own number (its directory)
     path: Path
     time_utc: int  # the run's start, UNIX seconds
@@ -248,7 +249,7 @@ class RunStore:
 
     def entries(self) -> list[LogEntry]:
         out = []
-        for i, (n, path) in enumerate(self.closed_runs(), 1):
+        for i, (n, path) in enumerate(self.closed_runs()):
             out.append(LogEntry(i, n, path, _started(path), self.archive(path).size))
         return out
 

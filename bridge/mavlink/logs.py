@@ -1,8 +1,11 @@
 """The MAVLink log protocol over the vehicle's closed runs (`bridge/files/runs.py`).
 
-* LOG_REQUEST_LIST: a LOG_ENTRY for every closed run with an ID in [start, end] (start 0: the
-  first; end 0xFFFF: the last), IDs 1..N in run order, with the size of its archive and the UTC
-  time its run started; with no log at all, the one LOG_ENTRY the guide asks for (id 0,
+* LOG_REQUEST_LIST: a LOG_ENTRY for every closed run with an ID in [start, end] (end 0xFFFF:
+  the last), IDs 0..N-1 in run order, with the size of its archive and the UTC time its run
+  started. The IDs are 0-based because the HEARTBEAT says MAV_AUTOPILOT_GENERIC: QGroundControl's
+  LogDownloadController takes a vehicle's log IDs as 0..num_logs-1 unless it is ArduPilot (then
+  1..num_logs), and gives up on a list it cannot fill; PX4 numbers them so; MAVSDK and MAVProxy
+  take either; with no log at all, the one LOG_ENTRY the guide asks for (id 0,
   num_logs 0). Entries go out a few per tick.
 * LOG_REQUEST_DATA (id, ofs, count): LOG_DATA of 90 bytes from `ofs` on, the last one shorter,
   until `count` bytes or the end of the log; a request at or beyond the end, or for an ID that
@@ -102,12 +105,10 @@ class LogService:
         if not entries:
             self._entries.append((ch, M.MAVLink_log_entry_message(0, 0, 0, 0, 0)))
             return
-        start = msg.start if msg.start > 0 else 1
-        end = msg.end
         n = len(entries)
         for e in entries:
-            if start <= e.log_id <= end:
-                self._entries.append((ch, M.MAVLink_log_entry_message(e.log_id, n, n, e.time_utc, e.size)))
+            if msg.start <= e.log_id <= msg.end:
+                self._entries.append((ch, M.MAVLink_log_entry_message(e.log_id, n, n - 1, e.time_utc, e.size)))
 
     def _find(self, log_id: int) -> LogEntry | None:
         return next((e for e in self.store.entries() if e.log_id == log_id), None)
@@ -120,7 +121,7 @@ class LogService:
             self.refused += 1
             have = len(self.store.closed_runs())
             self.v.refusal_text(("LOG_REQUEST_DATA", "id"), f"LOG_REQUEST_DATA: no log {msg.id}; "
-                                f"{'logs are 1..' + str(have) if have else 'there are no logs'}")
+                                f"{'logs are 0..' + str(have - 1) if have else 'there are no logs'}")
             self.v.send(ch, M.MAVLink_log_data_message(msg.id, msg.ofs, 0, [0] * CHUNK))
             return
         archive = self.store.archive(entry.path)

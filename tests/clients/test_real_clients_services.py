@@ -79,7 +79,7 @@ def test_mavsdk_lists_and_downloads_logs_lists_and_fetches_files_and_reads_the_m
         # log_files: the closed runs, and one downloaded whole
         lf = LogFiles(system)
         entries = lf.get_entries()
-        assert [e.id for e in entries] == [1, 2]
+        assert [e.id for e in entries] == [0, 1]
         out = tmp_path / "log2.tar"
         done = Inbox()
         lf.download_log_file_async(entries[1], str(out), lambda r, p, *a: done.append(r))
@@ -167,9 +167,9 @@ def test_mavproxy_log_list_and_log_download_fetch_a_run(tmp_path):
     try:
         mp.expect("Detected vehicle 1:1")
         mp.send("log list")
-        entry = mp.expect_re(r"Log 1\s+numLogs 1\s+lastLog 1\s+size (\d+)")
+        entry = mp.expect_re(r"Log 0\s+numLogs 1\s+lastLog 0\s+size (\d+)")
         size = int(entry.group(1))
-        mp.send("log download 1 run1.tar")
+        mp.send("log download 0 run1.tar")
         done = mp.expect_re(r"Finished downloading run1.tar \((\d+) bytes", timeout=120)
         assert int(done.group(1)) == size
     finally:

@@ -187,11 +187,31 @@ def test_log_request_list_offers_the_closed_runs_with_true_sizes_and_times(two_r
     entries = list_logs(c)
     runs = run_numbers(logs)
     assert [n for n, _ in runs] == [1, 2] and (logs / "run.csv").exists()  # the third is at the top, held back
-    assert [e.id for e in entries] == [1, 2]
+    assert [e.id for e in entries] == [0, 1]  # 0-based, as a generic autopilot's (QGC's LogDownloadController)
     for e, (_, path) in zip(entries, runs):
-        assert (e.num_logs, e.last_log_num) == (2, 2)
+        assert (e.num_logs, e.last_log_num) == (2, 1)
         assert e.size == len(_tarfile_bytes(path))
         assert e.time_utc == int(json.loads((path / "run.json").read_text())["started_unix_s"])
+
+
+def test_the_log_ids_are_those_qgroundcontrol_expects_of_the_autopilot_the_heartbeat_names(two_runs):
+    """QGC's LogDownloadController::_logEntry fills a list of num_logs entries, indexed by
+    `id - offset`, where the offset is 1 for MAV_AUTOPILOT_ARDUPILOTMEGA and 0 for any other
+    autopilot; an ID outside the list is dropped and the list never completes. Its rule, applied
+    to what the vehicle says it is and what it lists; then its retry of one missing entry."""
+    emu, c, logs = two_runs
+    autopilot = c.wait("HEARTBEAT").autopilot
+    offset = 1 if autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA else 0
+    entries = list_logs(c)
+    received = [False] * entries[0].num_logs
+    for e in entries:
+        assert 0 <= e.id - offset < len(received), e
+        received[e.id - offset] = True
+    assert all(received)
+    c.mark()
+    c.mav.log_request_list_send(1, 1, 1 + offset, 1 + offset)  # _findMissingEntries: index 1 again
+    c.step(0.5)
+    assert [m.id - offset for m in c.messages("LOG_ENTRY")] == [1]
 
 
 def test_a_log_downloads_whole_through_lost_packets_and_matches_the_files(two_runs):
@@ -228,7 +248,7 @@ def test_a_log_that_is_not_there_and_an_offset_past_the_end_get_an_empty_log_dat
     c.mav.log_request_data_send(1, 1, 9, 0, 1000)
     m = c.wait("LOG_DATA")
     assert (m.id, m.count) == (9, 0)
-    assert any("no log 9" in t and "1..2" in t for t in c.texts())
+    assert any("no log 9" in t and "0..1" in t for t in c.texts())
     c.mark()
     c.mav.log_request_data_send(1, 1, entry.id, entry.size + 5, 90)
     m = c.wait("LOG_DATA")
