@@ -213,14 +213,12 @@ class CommandService:
         return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
 
     def _get_message_interval(self, ch, p: Params7, msg) -> Outcome:
-        """MESSAGE_INTERVAL for any message ID (common.xml: -1 disabled, 0 not available, else the
-        interval): a stream's from its rate, HEARTBEAT's 1 s, anything else 0."""
-        if not (math.isfinite(p.p1) and p.p1 == int(p.p1) and 0 <= p.p1 <= 0xFFFF):
+        """MESSAGE_INTERVAL for the message ID in param1 (superseded by REQUEST_MESSAGE(244),
+        still what MAVProxy and older ground stations send)."""
+        reply = self.v.telemetry.message_interval(p.p1)
+        if reply is None:
             return Outcome(DENIED, f"param1 {p.p1!r}: expected a message ID (0..65535)")
-        interval = self.v.telemetry.interval_us(p.p1)
-        if interval is None:
-            interval = 1_000_000 if int(p.p1) == M.MAVLINK_MSG_ID_HEARTBEAT else 0
-        return Outcome(ACCEPTED, replies=(M.MAVLink_message_interval_message(int(p.p1), interval),))
+        return Outcome(ACCEPTED, replies=(reply,))
 
     def _request_message(self, ch, p: Params7, msg) -> Outcome:
         if not math.isfinite(p.p1):

@@ -7,24 +7,29 @@ PROTOCOL_VERSION.
 * Git hash: of the source the vehicle runs (`autopilot.build.git_hash`: the checkout's HEAD, or
   what the build recorded in an installed wheel). Built from a source archive without `.git`, the
   hash is unknown and sent as zeros (MAVLink: "not known").
-  It goes into `flight_custom_version` as PX4 puts it: the first 16 hex digits as a little-endian
-  64-bit number, the lowest three bytes overwritten by the vendor version (0.0.0 here), so that
-  MAVSDK's `info.get_version().flight_sw_git_hash` shows the hash's first hex digits (nine, in
-  MAVSDK 4.1: its formatting drops the tenth).
+  It goes into `flight_custom_version` as QGroundControl reads it of any autopilot but PX4 (and
+  as ArduPilot sends it): its first 8 hex digits as ASCII characters (InitialConnectStateMachine:
+  "APM Firmware stores the first 8 characters of the git hash as an ASCII character string";
+  PX4's binary layout, which the vehicle sent before, showed QGC an empty hash). common.xml
+  describes the field as the hash's first 8 bytes, and MAVSDK reads PX4's layout whatever the
+  autopilot (info_impl.cpp: bytes 3..7 reversed, in hex), so MAVSDK's `flight_sw_git_hash` shows
+  the hex of those characters (`mavsdk_git_hash_shown`); the clients disagree, and QGC's reading
+  for the vehicle's own identity (GENERIC) is the one followed.
 * Hardware UID: `uid` (64 bits) and `uid2` (18 bytes), from SHA-256 of the system ID and a
   per-install seed kept with the parameters (`ParamStore.seed`, a comment line in the parameter
   file): two vehicles (another system ID, or another install) differ, a restart keeps it.
   Without a parameter file the seed is fixed (all zeros): the UID then depends on the system ID
   only, and is the same on every such install.
-* PROTOCOL_VERSION: version 200, min 100, max 200; `spec_version_hash` is the first 8 bytes of
-  SHA-256 of the dialect's message definitions (id, name and CRC extra of every message, in
-  order): pymavlink ships no git hash of the XML it was generated from, and this changes exactly
-  when the definitions do. `library_version_hash` is the same for pymavlink's version string.
+* PROTOCOL_VERSION: version 200, min 100, max 200, and common.xml's two hashes, "the first 8
+  bytes (not characters printed in hex!) of the git hash": `library_version_hash` of the code
+  that speaks MAVLink here (this package's commit, as for `flight_custom_version`; zeros when it
+  is unknown), `spec_version_hash` of the MAVLink definitions, which pymavlink does not record
+  (its generated dialect names the XML files, not their commit): zeros, "not known", as PX4
+  sends it.
 """
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import re
 
@@ -67,18 +72,23 @@ def firmware_version(version: str) -> int:
 
 
 def custom_version(hash_hex: str | None) -> list[int]:
-    """flight_custom_version as PX4 fills it: the hash's first 16 hex digits little-endian, the
-    lowest three bytes the vendor version (0.0.0)."""
+    """flight_custom_version: the hash's first 8 hex digits as ASCII (QGroundControl's reading of
+    a non-PX4 autopilot); zeros when the hash is unknown."""
     if not hash_hex:
         return [0] * 8
-    raw = list(int(hash_hex[:16], 16).to_bytes(8, "little"))
-    return [0, 0, 0] + raw[3:]
+    return list(hash_hex[:8].encode("ascii"))
 
 
-def hash_prefix_shown(hash_hex: str) -> str:
-    """What MAVSDK 4.1 shows of a hash sent by `custom_version` (flight_sw_git_hash): the 5 bytes
-    it reads are 10 hex digits, of which its formatting keeps 9."""
-    return hash_hex[:9]
+def mavsdk_git_hash_shown(custom: list[int]) -> str:
+    """What MAVSDK 4.1's `info.get_version().flight_sw_git_hash` makes of `custom`
+    (InfoImpl::swap_and_translate_binary_to_str of bytes 3..7: reversed, two hex digits each, the
+    last digit cut by its snprintf bound)."""
+    return "".join(f"{b:02x}" for b in reversed(custom[3:8]))[:9]
+
+
+def hash_bytes(hash_hex: str | None) -> list[int]:
+    """The first 8 bytes of a git hash (16 hex digits), as PROTOCOL_VERSION carries it; zeros if unknown."""
+    return list(bytes.fromhex(hash_hex[:16])) if hash_hex else [0] * 8
 
 
 def hardware_uid(sysid: int, seed: bytes) -> tuple[int, list[int]]:
@@ -111,22 +121,4 @@ class Identity:
             0, 0, self.uid, self.uid2)
 
     def protocol_version(self):
-        return M.MAVLink_protocol_version_message(200, 100, 200, spec_hash(), library_hash())
-
-
-@functools.lru_cache(maxsize=1)
-def spec_hash() -> list[int]:
-    """First 8 bytes of SHA-256 of the dialect's message set (id, name, CRC extra, in id order)."""
-    text = ";".join(f"{i}:{c.msgname}:{c.crc_extra}" for i, c in sorted(M.mavlink_map.items()))
-    return list(hashlib.sha256(text.encode()).digest()[:8])
-
-
-@functools.lru_cache(maxsize=1)
-def library_hash() -> list[int]:
-    from importlib import metadata
-
-    try:
-        version = metadata.version("pymavlink")
-    except metadata.PackageNotFoundError:
-        version = "unknown"
-    return list(hashlib.sha256(f"pymavlink {version}".encode()).digest()[:8])
+        return M.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, hash_bytes(self.git_hash))

@@ -218,11 +218,14 @@ class MissionService:
         else:
             self._request(up)
 
-    def _commit(self, ch: Channel, peer: tuple[int, int], items: list, now_s: float, raws: list | None = None) -> None:
+    def _commit(self, ch: Channel, peer: tuple[int, int], items: list, now_s: float, raws: list | None = None,
+                mission_type: int = MISSION) -> None:
+        """Load `items` as the mission and ACK with `mission_type` (the request's: a clear of
+        MAV_MISSION_TYPE_ALL is ACKed as ALL)."""
         mission = Mission(tuple(items))
         self.fw.load_mission(mission, now_s)
         self._uploaded = (mission.mission_id, tuple(raws)) if raws else None
-        self.ack(ch, peer, M.MAV_MISSION_ACCEPTED, MISSION)
+        self.ack(ch, peer, M.MAV_MISSION_ACCEPTED, mission_type)
         if self.store is not None and not self.store.save(mission):
             self.v.statustext("error", f"Mission not stored: {self.store.error}")
         self.broadcast_current()
@@ -284,7 +287,7 @@ class MissionService:
             self.ack(ch, peer, M.MAV_MISSION_UNSUPPORTED, msg.mission_type)
             return
         self.upload = None
-        self._commit(ch, peer, [], now_s)
+        self._commit(ch, peer, [], now_s, mission_type=msg.mission_type)
 
     def set_current(self, seq: int) -> str | None:
         why = self.fw.set_mission_current(seq, self.v.now_s)

@@ -168,6 +168,9 @@ class Telemetry:
         if msg_id == M.MAVLINK_MSG_ID_AVAILABLE_MODES:
             index = int(param2) if math.isfinite(param2) and param2 > 0 else 0
             return self.v.available_modes_messages(index)
+        if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # common.xml: param2 is the message ID asked about
+            reply = self.message_interval(param2)
+            return [reply] if reply is not None else []
         if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
             index = int(param2) if math.isfinite(param2) else -1
             return [self.v.params.value_message(index, ch)] if 0 <= index < len(self.params) else []
@@ -180,6 +183,17 @@ class Telemetry:
         if isinstance(built, tuple):
             return [built[0]]  # a REQUEST_MESSAGE reply goes without the extension
         return built if isinstance(built, list) else [built]
+
+    def message_interval(self, msg_id: float):
+        """MESSAGE_INTERVAL for `msg_id` with common.xml's convention (-1 disabled, 0 not
+        available, else the interval): a stream's from its rate, HEARTBEAT's 1 s, anything else 0;
+        None for a value that is no message ID (NaN, negative, fractional, above 65535)."""
+        if not (math.isfinite(msg_id) and msg_id == int(msg_id) and 0 <= msg_id <= 0xFFFF):
+            return None
+        interval = self.interval_us(msg_id)
+        if interval is None:
+            interval = 1_000_000 if int(msg_id) == M.MAVLINK_MSG_ID_HEARTBEAT else 0
+        return M.MAVLink_message_interval_message(int(msg_id), interval)
 
     # ---- the messages ------------------------------------------------------------------------
     def _est(self):

@@ -51,7 +51,11 @@ MODE_NAMES = {
     ModeId.HEADING_HOLD: "HEADING_HOLD", ModeId.AUTO: "AUTO", ModeId.GUIDED: "GUIDED",
     ModeId.FAILSAFE: "FAILSAFE", ModeId.MANUAL: "MANUAL",
 }
-STANDARD_MODE = {ModeId.AUTO: M.MAV_STANDARD_MODE_MISSION, ModeId.FAILSAFE: M.MAV_STANDARD_MODE_SAFE_RECOVERY}
+# the standard mode each mode is (common.xml's MAV_STANDARD_MODE): AUTO runs the mission. FAILSAFE holds
+# the heading or puts the rudder neutral (FS_GCS_ACTION), which no standard mode is: SAFE_RECOVERY
+# returns to a safe location, CRUISE is for fixed-wing and VTOL vehicles only ("other vehicle types
+# must not support this mode"); so it is NON_STANDARD, as HEADING_HOLD, GUIDED and MANUAL are.
+STANDARD_MODE = {ModeId.AUTO: M.MAV_STANDARD_MODE_MISSION}
 
 
 def signing_key(passphrase: str) -> bytes:
@@ -347,8 +351,11 @@ class MavlinkVehicle:
             self.fw.gcs_heartbeat(now_s)
 
     def _on_timesync(self, ch: Channel, msg, now_s: float) -> None:
-        if msg.tc1 == 0:  # a request: answer with our time, mirroring theirs
-            self.send(ch, M.MAVLink_timesync_message(int(round(now_s * 1e9)), msg.ts1))
+        if msg.tc1 == 0:  # a request: answer with our time, mirroring theirs, addressed to the sender
+            # (target_system and target_component: extension fields pymavlink 2.4.50 does not know;
+            # common.xml: a reply to a request carries the requester's IDs, 0 only a broadcast)
+            self.send(ch, M.MAVLink_timesync_message(int(round(now_s * 1e9)), msg.ts1),
+                      struct.pack("<BB", msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _on_ping(self, ch: Channel, msg, now_s: float) -> None:
         if msg.target_system == 0:  # a request (MAVSDK pings every 5 s)
@@ -439,8 +446,9 @@ class MavlinkVehicle:
             if index and i != index:
                 continue
             props = 0 if MODES[m].user_selectable else M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
-            out.append(M.MAVLink_available_modes_message(len(modes), i, STANDARD_MODE.get(m, 0), int(m), props,
-                                                         MODE_NAMES[m].encode()))
+            standard = STANDARD_MODE.get(m, M.MAV_STANDARD_MODE_NON_STANDARD)
+            name = b"" if standard else MODE_NAMES[m].encode()  # common.xml: omitted for a standard mode
+            out.append(M.MAVLink_available_modes_message(len(modes), i, standard, int(m), props, name))
         return out
 
     def transmit(self, now_s: float) -> None:

@@ -74,7 +74,7 @@ def test_mavsdk_lists_and_downloads_logs_lists_and_fetches_files_and_reads_the_m
         major, minor, patch = (int(x) for x in re.match(r"(\d+)\.(\d+)\.(\d+)", identity.package_version()).groups())
         assert (version.flight_sw_major, version.flight_sw_minor, version.flight_sw_patch) == (major, minor, patch)
         if identity.git_hash():
-            assert version.flight_sw_git_hash.startswith(identity.hash_prefix_shown(identity.git_hash()))
+            assert version.flight_sw_git_hash == identity.mavsdk_git_hash_shown(identity.custom_version(identity.git_hash()))
 
         # log_files: the closed runs, and one downloaded whole
         lf = LogFiles(system)

@@ -117,13 +117,14 @@ def test_firmware_version_encodes_major_minor_patch_and_type():
     assert identity.firmware_version("2.0.0a1") & 0xFF == M.FIRMWARE_VERSION_TYPE_ALPHA
 
 
-def test_custom_version_is_the_hash_as_px4_sends_it_and_mavsdk_reads_it():
+def test_custom_version_is_the_hash_as_qgroundcontrol_reads_it_of_a_generic_autopilot():
+    """QGC's InitialConnectStateMachine, for any firmware but PX4: `strncpy(nullStr,
+    flight_custom_version, 8)`, the first 8 characters of the hash as ASCII. MAVSDK reads PX4's
+    layout (bytes 3..7 reversed, in hex) whatever the autopilot: what it shows follows from that."""
     h = "0123456789abcdef" + "0" * 24
     cv = identity.custom_version(h)
-    assert cv[:3] == [0, 0, 0]  # the vendor version, 0.0.0
-    # MAVSDK: flight_sw_git_hash = bytes 3..7, most significant first
-    assert "".join(f"{b:02x}" for b in reversed(cv[3:])) == "0123456789"
-    assert identity.hash_prefix_shown(h) == "012345678"
+    assert bytes(cv).split(b"\0", 1)[0].decode("ascii") == "01234567"  # QGC's git hash
+    assert identity.mavsdk_git_hash_shown(cv) == "373635343"  # the characters '7' '6' '5' '4' '3' in hex
     assert identity.custom_version(None) == [0] * 8
 
 
@@ -174,8 +175,10 @@ def test_protocol_version_is_answered_to_the_command_and_to_request_message(mav_
         assert c.command(command, *params).result == M.MAV_RESULT_ACCEPTED
         pv = c.wait("PROTOCOL_VERSION")
         assert (pv.version, pv.min_version, pv.max_version) == (200, 100, 200)
-        assert list(pv.spec_version_hash) == identity.spec_hash() and any(pv.spec_version_hash)
-        assert list(pv.library_version_hash) == identity.library_hash()
+        # common.xml: "the first 8 bytes (not characters printed in hex!) of the git hash"
+        head = identity.git_hash()  # this code's commit (test_git_head_reads_what_git_rev_parse_says)
+        assert bytes(pv.library_version_hash) == (bytes.fromhex(head)[:8] if head else bytes(8))
+        assert list(pv.spec_version_hash) == [0] * 8  # the definitions' commit: pymavlink does not record it
 
 
 def test_component_metadata_and_component_information_point_to_the_general_file(mav_client):
@@ -261,12 +264,16 @@ def test_a_mavlink1_peer_is_answered_in_mavlink1_until_it_speaks_mavlink2(auvemu
     (M.MAVLINK_MSG_ID_GPS_RAW_INT, 0),  # never sent: "not available"
     (9999, 0),
 ])
-def test_get_message_interval_answers_every_message_id(mav_client, msg_id, expected):
+def test_message_interval_answers_every_message_id_to_both_requests(mav_client, msg_id, expected):
+    """GET_MESSAGE_INTERVAL(param1 = ID), and what common.xml says supersedes it:
+    REQUEST_MESSAGE(MESSAGE_INTERVAL, param2 = ID)."""
     c = mav_client
-    c.mark()
-    assert c.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, msg_id).result == M.MAV_RESULT_ACCEPTED
-    m = c.wait("MESSAGE_INTERVAL")
-    assert (m.message_id, m.interval_us) == (msg_id, expected)
+    for command, params in ((M.MAV_CMD_GET_MESSAGE_INTERVAL, (msg_id,)),
+                            (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_MESSAGE_INTERVAL, msg_id))):
+        c.mark()
+        assert c.command(command, *params).result == M.MAV_RESULT_ACCEPTED
+        m = c.wait("MESSAGE_INTERVAL")
+        assert (m.message_id, m.interval_us) == (msg_id, expected)
 
 
 def test_get_message_interval_of_a_disabled_stream_is_minus_one_and_of_no_message_id_denied(mav_client):
@@ -277,6 +284,7 @@ def test_get_message_interval_of_a_disabled_stream_is_minus_one_and_of_no_messag
     assert c.wait("MESSAGE_INTERVAL").interval_us == -1
     for bad in (float("nan"), -1.0, 2.5, 70000.0):
         assert c.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, bad).result == M.MAV_RESULT_DENIED
+        assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_MESSAGE_INTERVAL, bad).result == M.MAV_RESULT_DENIED
 
 
 def test_sys_status_reports_no_battery(mav_client):

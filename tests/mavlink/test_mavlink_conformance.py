@@ -376,7 +376,10 @@ def test_available_modes_all_at_once_and_one_at_a_time(mav_client):
     c.step(0.05)
     modes = c.messages("AVAILABLE_MODES")
     assert [m.mode_index for m in modes] == list(range(1, len(modes) + 1))
-    assert {m.mode_name for m in modes} == {"HEADING_HOLD", "AUTO", "GUIDED", "FAILSAFE", "MANUAL"}
+    # a standard mode carries no name (common.xml: "Should be omitted for standard modes")
+    assert {(m.custom_mode, m.standard_mode, m.mode_name) for m in modes} == {
+        (0, 0, "HEADING_HOLD"), (3, M.MAV_STANDARD_MODE_MISSION, ""), (4, 0, "GUIDED"), (9, 0, "FAILSAFE"),
+        (19, 0, "MANUAL")}  # FAILSAFE holds the heading: no standard mode (SAFE_RECOVERY is a return)
     assert all(m.number_modes == len(modes) for m in modes)
     fs = next(m for m in modes if m.mode_name == "FAILSAFE")
     assert fs.properties & M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
@@ -671,6 +674,10 @@ def test_timesync_and_ping(mav_client):
     c.mav.timesync_send(0, 123456789)
     ts = c.wait("TIMESYNC")
     assert ts.ts1 == 123456789 and ts.tc1 == pytest.approx(c.emu.now_s * 1e9, abs=0.1e9)
+    # addressed to the requester: common.xml's target_system, target_component (extension fields
+    # after tc1 and ts1, which pymavlink 2.4.50 does not decode: read from the payload)
+    payload = ts.get_msgbuf()[10:-2]
+    assert len(payload) == 18 and tuple(payload[16:18]) == (255, 190)
     c.mark()
     c.mav.ping_send(42, 7, 0, 0)
     p = c.wait("PING")

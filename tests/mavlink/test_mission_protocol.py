@@ -163,6 +163,12 @@ def test_clear_all(vehicle):
     c.mav.mission_clear_all_send(1, 1, 0)
     assert c.wait("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     assert items_of(emu) is None
+    upload(c, LAWN)
+    c.mark()
+    c.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_ALL)  # the mission, fence and rally points
+    ack = c.wait("MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_ALL)  # the request's type
+    assert items_of(emu) is None
 
 
 def test_auto_runs_the_mission_with_current_and_reached(vehicle):
