@@ -15,9 +15,8 @@ from collections import deque
 
 from autopilot.messages import BusMessage, Received, ServiceReceived
 from bridge.dronecan.dsdl_services import BY_MESSAGE_TYPE as SERVICE_BY_TYPE
+from bridge.dronecan.port import REQUEST_PRIORITY
 from bridge.dronecan.transport import TransferIdCounter
-
-PRIORITY_LOW = 24
 
 
 class MemoryBus:
@@ -71,7 +70,7 @@ class MemoryEndpoint:
         if transfer_id is None:
             transfer_id = self._tid.next(service.service_id, src, dest_node_id)
         self._bus._deliver_service(self, ServiceReceived(src, dest_node_id, message, transfer_id,
-                                                         PRIORITY_LOW if priority is None else priority, self.now_s))
+                                                         REQUEST_PRIORITY if priority is None else priority, self.now_s))
 
     def receive(self) -> list:
         q = self._queue

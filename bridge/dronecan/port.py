@@ -59,9 +59,9 @@ from bridge.dronecan.transport import (
     encode_transfer,
 )
 
-# libcanard's priority levels: 0 highest … 31 lowest (CANARD_TRANSFER_PRIORITY_HIGH, _MEDIUM, _LOW)
-PRIORITY_HIGH, PRIORITY_MEDIUM, PRIORITY_LOW = 8, 16, 24
-PRIORITY = {
+# libcanard's priority levels: 0 highest … 31 lowest (CANARD_TRANSFER_PRIORITY_HIGH, _MEDIUM, _LOW, _LOWEST)
+PRIORITY_HIGH, PRIORITY_MEDIUM, PRIORITY_LOW, PRIORITY_LOWEST = 8, 16, 24, 31
+PRIORITY = {  # every node's, as a peripheral sends them; AUTOPILOT_PRIORITY where the autopilot differs
     # ArduPilot's DroneCAN driver (libraries/AP_DroneCAN/AP_DroneCAN.cpp, AP_DroneCAN::init) sends
     # act_out_array at CANARD_TRANSFER_PRIORITY_HIGH and esc_raw at CANARD_TRANSFER_PRIORITY_HIGH - 1,
     # "one higher than high priority to ensure that it is given higher priority over act_out_array"
@@ -73,8 +73,14 @@ PRIORITY = {
     ActuatorStatus: PRIORITY_LOW,
     EscStatus: PRIORITY_LOW,
     GlobalNavigationSolution: PRIORITY_MEDIUM,
-    NodeStatus: PRIORITY_LOW,
+    NodeStatus: PRIORITY_LOW,  # AP_Periph: node_status_pub at CANARD_TRANSFER_PRIORITY_LOW (Tools/AP_Periph/can.cpp)
 }
+# the autopilot's own: AP_DroneCAN::init publishes node_status at CANARD_TRANSFER_PRIORITY_LOWEST
+AUTOPILOT_PRIORITY = {NodeStatus: PRIORITY_LOWEST}
+# a service request: libcanard's C++ Sender default (canard/publisher.h), which AP_DroneCAN's GetNodeInfo
+# client (AP_DroneCAN_DNA_Server's node_info_client) keeps; a response goes at its request's priority
+# (canard/service_server.h: rsp_transfer.priority = transfer.priority)
+REQUEST_PRIORITY = PRIORITY_MEDIUM
 SERVICE_SIGNATURES = {s.service_id: s.signature for s in SERVICE_BY_ID.values()}
 SIGNATURES = {c.dtid: c.signature for c in BY_DTID.values()}
 _DECODERS = {c.dtid: c.decode for c in BY_DTID.values()}
@@ -160,8 +166,12 @@ class CanPort:
         known_sources: set[int] | frozenset[int] | None = None,
         services: set[int] | frozenset[int] | None = None,
         local_ids: set[int] | frozenset[int] | None = None,
+        priorities: dict | None = None,
     ) -> None:
+        """`priorities`: the message priorities that differ from PRIORITY's for this port's node
+        (AUTOPILOT_PRIORITY for the autopilot's)."""
         self.bus = bus
+        self._priority = {**PRIORITY, **(priorities or {})}
         self._drain = getattr(bus, "drain", None)  # LoopbackBus: read everything at once
         self.channel = channel  # written on transmitted frames (and so into logs)
         self.node_id = node_id
@@ -207,7 +217,7 @@ class CanPort:
         else:
             frames = encode_transfer(
                 codec.dtid, codec.signature, codec.encode(message), src, self._tid.next(codec.dtid, src),
-                PRIORITY[type(message)],
+                self._priority[type(message)],
             )
         now = self.now_s
         bus_send = self.bus.send
@@ -235,7 +245,7 @@ class CanPort:
                 raise ValueError(f"{service.name}: a response needs its request's transfer ID")
             tid = self._tid.next(service.service_id, src, dest)
         return encode_service_transfer(service.service_id, service.signature, service.encode(message), src, dest,
-                                       request, tid, PRIORITY_LOW if priority is None else priority)
+                                       request, tid, REQUEST_PRIORITY if priority is None else priority)
 
     def receive(self, until: Callable[[Received], bool] | None = None, wait_s: float | None = None) -> list[Received]:
         """Everything that has arrived; with `until` (or the port's `gate`), also wait for a

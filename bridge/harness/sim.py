@@ -38,7 +38,7 @@ from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
 from bridge.files.config import HEALTH_NAMES, SimConfig, check_events, check_reach
 from bridge.bus.canbus import BusSpec, BusSpecError, FrameLog, open_bus, private_channel
-from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
+from bridge.dronecan.port import AUTOPILOT_PRIORITY, LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.bus.memory import MemoryBus
 from bridge.bus.nodes import EscNode, NavNode, Normals, ServoNode
 from bridge.bus.services import board_services
@@ -283,7 +283,7 @@ class Simulation:
                     b.shutdown()
                 raise
             fw_port = CanPort(buses[0], ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch_name,
-                              services=FIRMWARE_SERVICES)
+                              services=FIRMWARE_SERVICES, priorities=AUTOPILOT_PRIORITY)
             board_port = CanPort(buses[1], None, BOARD_RX, channel=ch_name, services=BOARD_SERVICES,
                                  local_ids={int(self.params[k]) for k in BOARD_NODE_PARAMS})
             # each side listens to its peers only: the firmware to its three nodes, the board to the autopilot

@@ -29,7 +29,7 @@ from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
 from bridge.bus.canbus import BusSpec, BusSpecError, FrameLog, open_bus
 from bridge.files.config import SimConfig, check_reach
-from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
+from bridge.dronecan.port import AUTOPILOT_PRIORITY, LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.harness.metrics import leg_json, leg_metrics, rudder_before
 from bridge.files.runlog import LOG_COLUMNS
 from bridge.harness.sim import (BOARD_NODE_PARAMS, BOARD_RX, BOARD_SERVICES, FIRMWARE_RX, FIRMWARE_SERVICES,
@@ -38,11 +38,12 @@ from bridge.harness.sim import (BOARD_NODE_PARAMS, BOARD_RX, BOARD_SERVICES, FIR
 STARTUP_WAIT_S = 30.0
 
 
-def _port(spec: BusSpec, node_id, accept, rate_hz: int, services, local_ids) -> CanPort:
+def _port(spec: BusSpec, node_id, accept, rate_hz: int, services, local_ids, priorities=None) -> CanPort:
     if spec.in_memory:
         raise BusSpecError("the memory bus cannot join two processes; use --can virtual:NAME only within one "
                            "process, remote:ws://HOST:PORT/ (python-can-remote), socketcan:IFACE or slcan:PORT")
-    port = CanPort(open_bus(spec), node_id, accept, channel=spec.channel, services=services, local_ids=local_ids)
+    port = CanPort(open_bus(spec), node_id, accept, channel=spec.channel, services=services, local_ids=local_ids,
+                   priorities=priorities)
     port.frame_cap = max(64, int(2 * LINE_RATE_FRAMES_PER_S / rate_hz))
     return port
 
@@ -51,12 +52,14 @@ class _Process:
     """What both halves share: configuration, one bus port, an optional frame log, a scheduler."""
 
     def __init__(self, cfg: SimConfig, spec: BusSpec, node_id: int | None, accept, *, lockstep: bool,
-                 can_log: str | None, startup_wait_s: float, services=frozenset(), local_ids=None) -> None:
+                 can_log: str | None, startup_wait_s: float, services=frozenset(), local_ids=None,
+                 priorities=None) -> None:
         check_reach(cfg)  # ConfigError, before anything opens: a waypoint thousands of km from home
         self.cfg = cfg
         self.params = Params(values=cfg.params)
         self.rate_hz = int(self.params["LOOP_RATE_HZ"])
-        self.port = _port(spec, node_id, accept, self.rate_hz, services, local_ids)  # the bus first: a failure leaves an old log whole
+        # the bus first: a failure leaves an old log whole
+        self.port = _port(spec, node_id, accept, self.rate_hz, services, local_ids, priorities)
         try:
             self.frame_log = FrameLog(can_log) if can_log else None
         except Exception:
@@ -175,7 +178,7 @@ class AutopilotProcess(_Process):
                  can_log: str | None = None, startup_wait_s: float = STARTUP_WAIT_S) -> None:
         params = Params(values=cfg.params)
         super().__init__(cfg, spec, int(params["CAN_NODE_ID"]), FIRMWARE_RX, lockstep=lockstep, can_log=can_log,
-                         startup_wait_s=startup_wait_s, services=FIRMWARE_SERVICES)
+                         startup_wait_s=startup_wait_s, services=FIRMWARE_SERVICES, priorities=AUTOPILOT_PRIORITY)
         self.firmware = Firmware(self.params, self.port, LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg),
                                  mission=cfg.mission if cfg.mission.items else None)
         self.firmware.node_monitor.expect(cfg.node_names)

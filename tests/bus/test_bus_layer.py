@@ -211,6 +211,33 @@ def test_can_log_is_readable_by_python_can_and_pydronecan(tmp_path, suffix):
     assert any(abs(c.commands[0].command_value) > 0.01 for c in cmds)
 
 
+def test_every_transfer_goes_at_the_priority_ardupilot_gives_it(tmp_path):
+    """The priorities on the wire (the CAN ID's top five bits), per sender and transfer, against
+    ArduPilot's: AP_DroneCAN::init (act_out_array HIGH = 8, esc_raw HIGH - 1, node_status LOWEST
+    = 31), its GetNodeInfo client's libcanard default (MEDIUM = 16, canard/publisher.h), a
+    response at its request's priority (canard/service_server.h), and AP_Periph's peripherals
+    (node_status_pub and their Status messages LOW = 24)."""
+    path = tmp_path / "frames.log"
+    cfg = config.load(mission=PAPER_STEP, overrides={"duration_s": 3.0, "autopilot.rate_hz": 50})
+    run_mission(cfg, can_log=str(path), bus=parse_bus_spec("virtual"))
+    seen: dict[tuple, set[int]] = {}
+    for f in can.LogReader(str(path)):
+        cid = f.arbitration_id
+        if (cid >> 7) & 1:  # a service transfer: (source, service ID, request?)
+            key = (cid & 0x7F, "service", (cid >> 16) & 0xFF, bool((cid >> 15) & 1))
+        else:
+            key = (cid & 0x7F, "message", (cid >> 8) & 0xFFFF)
+        seen.setdefault(key, set()).add(cid >> 24)
+    want = {
+        (10, "message", 341): {31}, (10, "message", 1010): {8}, (10, "message", 1030): {7},  # the autopilot
+        (10, "service", 1, True): {16},  # its GetNodeInfo requests
+        (20, "message", 341): {24}, (30, "message", 341): {24}, (40, "message", 341): {24},  # AP_Periph nodes
+        (20, "message", 1011): {24}, (30, "message", 1034): {24}, (40, "message", 2000): {16},
+        (20, "service", 1, False): {16}, (30, "service", 1, False): {16}, (40, "service", 1, False): {16},
+    }
+    assert seen == want
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
