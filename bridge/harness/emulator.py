@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from autopilot.scheduler import LockstepClock, Task, WallClock
+from autopilot.scheduler import LockstepClock, Task, WallClock, rate_at_most
 from bridge.files import config
 from bridge.bus.canbus import BusSpec, BusSpecError
 from bridge.mavlink.vehicle import MavlinkVehicle
@@ -33,6 +33,10 @@ from bridge.files.text import counted
 from bridge.harness.sim import Progress, Simulation, diverged_state, run_scheduler
 
 DEFAULT_ENDPOINTS = ("tcpin:127.0.0.1:5760", "udpout:127.0.0.1:14550")
+# MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: from the ACK to the rebooted firmware's first heartbeat, in
+# simulated time; longer than the heartbeat time-outs of MAVSDK (3 s) and QGC's link loss, so that a
+# ground station sees the vehicle go and come back, as it does when a real autopilot reboots
+BOOT_TIME_S = 5.0
 
 
 @dataclass
@@ -144,13 +148,21 @@ class Emulator:
     ) -> None:
         """Everything that can refuse (configuration, stored files, MAVLink endpoints) is checked
         before a log file is opened: a refused start leaves what the user saved as it was."""
-        cfg = config.load(config=config_file, mission=mission, overrides=overrides)
-        prep = prepare(cfg, mission_given=mission is not None, params_file=params_file, mission_file=mission_file,
-                       require_mission_items=require_mission_items, mission_label=mission)
+        # what a reboot reads again (`reboot`): the configuration and the files it keeps
+        self._sources = dict(config_file=config_file, mission=mission, overrides=overrides, params_file=params_file,
+                             mission_file=mission_file)
+        prep = self._prepare(require_mission_items)
         links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
         clock = LockstepClock() if speedup is None else WallClock(speedup)
         self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
                     keep_log=keep_log, can_log=can_log, start_mission=start_mission)
+
+    def _prepare(self, require_mission_items: bool = False) -> Prepared:
+        src = self._sources
+        cfg = config.load(config=src["config_file"], mission=src["mission"], overrides=src["overrides"])
+        return prepare(cfg, mission_given=src["mission"] is not None, params_file=src["params_file"],
+                       mission_file=src["mission_file"], require_mission_items=require_mission_items,
+                       mission_label=src["mission"])
 
     @classmethod
     def from_prepared(cls, prep: Prepared, links: list, *, clock, log_dir=None, bus: BusSpec | None = None,
@@ -158,12 +170,18 @@ class Emulator:
                       start_mission: bool = False, boot_unix_s: float | None = None) -> "Emulator":
         """A vehicle from what `prepare` checked, on links already open (a fleet's), with its clock."""
         emu = cls.__new__(cls)
+        emu._sources = None  # a fleet's vehicle: it reboots with its fleet only
         emu._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
                    keep_log=keep_log, can_log=can_log, start_mission=start_mission, boot_unix_s=boot_unix_s)
         return emu
 
     def _start(self, prep: Prepared, links, *, clock, log_dir, bus, signing_passphrase, keep_log, can_log,
                start_mission, boot_unix_s: float | None = None) -> None:
+        self._opened = dict(log_dir=log_dir, bus=bus, keep_log=keep_log, can_log=can_log)  # for a reboot
+        self._user_tasks: list[Task] = []
+        self._reboot_prep: Prepared | None = None
+        self._stopping = False
+        self.reboots = 0
         self.cfg = prep.cfg
         self.store = prep.store
         self.mission_store = prep.mission_store
@@ -176,7 +194,7 @@ class Emulator:
             raise
 
     def _open(self, cfg, links, clock, log_dir, bus, signing_passphrase, keep_log, can_log, start_mission,
-              boot_unix_s) -> None:
+              boot_unix_s, boot_s: float = 0.0) -> None:
         """The simulation, its logs and the MAVLink vehicle on the links already open."""
         self.log_dir = Path(log_dir) if log_dir else None
         # Logs that cannot be written (a read-only directory, a full disk) stop logging, not the
@@ -201,12 +219,13 @@ class Emulator:
         if default_can_log:
             can_log = self.log_dir / "can.log"
         try:
-            self.sim = Simulation(cfg, clock=clock, record=True, can_log=str(can_log) if can_log else None, bus=bus)
+            self.sim = Simulation(cfg, clock=clock, record=True, can_log=str(can_log) if can_log else None, bus=bus,
+                                  boot_s=boot_s)
         except BusSpecError as e:
             if not default_can_log or "cannot write" not in str(e):
                 raise
             self.log_failures[str(can_log)] = "cannot open"
-            self.sim = Simulation(cfg, clock=clock, record=True, bus=bus)
+            self.sim = Simulation(cfg, clock=clock, record=True, bus=bus, boot_s=boot_s)
         self.sim.recorder.keep = keep_log
         if boot_unix_s is not None:  # a fleet's vehicles share one date of boot
             self.sim.scheduler.boot_unix_s = boot_unix_s
@@ -237,6 +256,9 @@ class Emulator:
                 self.csv.close()
             raise
         self.vehicle.load_source = self.sim.scheduler.busy_fraction
+        self.vehicle.booting_until_s = boot_s
+        if getattr(self, "_sources", None) is not None:
+            self.vehicle.reboot = self._reboot_accepted
         self._log_reported: set[str] = set()
         if log_dir:
             self.vehicle.logging_ok = lambda: not self.log_failures
@@ -333,16 +355,27 @@ class Emulator:
         self._own_clock()
         if not (seconds > 0 and math.isfinite(seconds)):
             raise ValueError(f"step: {seconds!r} s is not a positive duration")
-        self.sim.scheduler.run(ticks=max(1, int(round(seconds * self.sim.rate_hz))))
+        left = max(1, int(round(seconds * self.sim.rate_hz)))  # ticks
+        while left > 0:
+            sched = self.sim.scheduler
+            before = sched.tick
+            sched.run(ticks=left)
+            left -= sched.tick - before
+            if not self._serve_reboot():
+                return
+            left = int(round(left * self.sim.rate_hz / sched.base_rate_hz))  # the rebooted loop's ticks
 
     def step_until(self, condition: Callable[[], bool], timeout_s: float, poll: Callable[[], None] | None = None
                    ) -> bool:
         """Step one tick at a time until `condition()` holds or `timeout_s` simulated seconds pass.
         `poll` runs after every tick (e.g. a client draining its socket)."""
         self._own_clock()
-        end = self.now_s + timeout_s
-        while self.now_s < end - 1e-9:
-            self.sim.scheduler.step()
+        left = timeout_s
+        while left > 1e-9:
+            sched = self.sim.scheduler
+            sched.step()
+            left -= sched.period_s
+            self._serve_reboot()
             if poll is not None:
                 poll()
             if condition():
@@ -355,17 +388,87 @@ class Emulator:
         self.sim.inject(event)
 
     def add_task(self, task: Task) -> None:
+        """A task of the caller's in the vehicle's loop, kept across a reboot."""
         self.sim.scheduler.add(task)
+        self._user_tasks.append(task)
 
     def run(self, duration_s: float | None = None, progress: Progress | None = None) -> None:
-        """Run until stop(), or for `duration_s` simulated seconds. `progress(now_s, end_s)`, if
-        given, hears how far the run has got (bridge.harness.sim.run_scheduler)."""
+        """Run until stop(), or for `duration_s` simulated seconds (a reboot's included).
+        `progress(now_s, end_s)`, if given, hears how far the run has got
+        (bridge.harness.sim.run_scheduler)."""
         self._own_clock()
-        run_scheduler(self.sim.scheduler, None if duration_s is None else self.now_s + duration_s, progress)
+        self._stopping = False
+        left = duration_s
+        while True:
+            start = self.now_s
+            run_scheduler(self.sim.scheduler, None if left is None else self.now_s + left, progress)
+            if left is not None:
+                left -= self.now_s - start
+            if not self._serve_reboot() or (left is not None and left <= 1e-9):
+                return
 
     def stop(self) -> None:
         """Ask a running `run()` to return after the current tick (safe from a signal handler)."""
+        self._stopping = True
         self.sim.scheduler.request_stop()
+
+    # ---- reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) -----------------------------------------------
+    def _reboot_accepted(self) -> str | None:
+        """The vehicle accepted a reboot: read what the next boot starts from now (a refusal, one
+        line, fails the command and changes nothing), and stop the loop after this tick."""
+        from bridge.files.mission import MissionFileError
+        from bridge.files.params import ParamFileError
+
+        if self.store.error is not None:  # what the vehicle could not save yet: a last try
+            self.store.save()
+        try:
+            self._reboot_prep = self._prepare()
+        except (ParamFileError, MissionFileError, config.ConfigError) as e:
+            return f"cannot reboot: {e}"
+        self.sim.scheduler.request_stop()
+        return None
+
+    def _serve_reboot(self) -> bool:
+        """Reboot if one was accepted (and the user has not asked to stop); whether it did."""
+        prep, self._reboot_prep = self._reboot_prep, None
+        if prep is None or self._stopping:
+            return False
+        self.reboot(prep)
+        return True
+
+    def reboot(self, prep: Prepared | None = None) -> None:
+        """Restart the autopilot as a power cycle does, in place: the configuration, the stored
+        parameters (those that take effect at the next start included: the loop rate, node and
+        system IDs) and the mission store read again, a new run in the log directory, the firmware
+        and its MAVLink services new and silent for BOOT_TIME_S; what is kept is the world: the
+        vehicle's state in the water, the links with their clients, the signing key, the console's
+        messages. Simulated time starts at 0 again (time since boot)."""
+        prep = prep or self._prepare()
+        old_sim, old_vehicle = self.sim, self.vehicle
+        links = old_vehicle.links
+        for link in links:
+            link.set_ids(prep.sysid, prep.compid)
+        boot_unix_s = old_sim.scheduler.boot_unix_s + old_sim.now_s
+        old_vehicle.close(keep_links=True)
+        old_sim.close()
+        if self.csv:
+            self.csv.close()
+        self.cfg, self.store, self.mission_store = prep.cfg, prep.store, prep.mission_store
+        o = self._opened
+        self._open(prep.run_cfg, links, old_sim.scheduler.clock, o["log_dir"], o["bus"], None, o["keep_log"],
+                   o["can_log"], False, boot_unix_s, boot_s=BOOT_TIME_S)
+        self.sim.board.carry_over(old_sim.board)
+        fw, v = self.sim.firmware, self.vehicle
+        fw.events = old_sim.firmware.events  # one history, on the console and to the ground station
+        v.texts = old_vehicle.texts
+        v._event_cursor = fw.events.total
+        v.key = old_vehicle.key  # kept across a reboot, as ArduPilot keeps it in its storage
+        v.params.inherit(old_vehicle.params)  # each client's parameter encoding: the clients are the same
+        for task in self._user_tasks:
+            rate = rate_at_most(self.sim.rate_hz, task.rate_hz) if task.rate_hz >= 1 else task.rate_hz
+            self.sim.scheduler.add(Task(task.name, rate, task.run, task.budget_s))
+        self.reboots += 1
+        fw.event(BOOT_TIME_S, "notice", f"Rebooted; loop at {self.sim.rate_hz} Hz")
 
     def close(self) -> None:
         """Stop the links, flush the logs, and save the parameters if their last save failed

@@ -117,6 +117,18 @@ class PlantBoard:
         self.diverged: dict | None = None
         self.on_diverged = None
 
+    def carry_over(self, old: "PlantBoard") -> None:
+        """Take the physical vehicle over from `old` (an autopilot reboot: the vehicle, the water and
+        the nodes' faults stay as they were; the actuators hold where they are until commanded)."""
+        self.state, self.env, self.rudder_stuck_rad = old.state, old.env, old.rudder_stuck_rad
+        self.diverged = old.diverged
+        self.servo.command_rad, self.esc.command_radps = old.servo.command_rad, old.esc.command_radps
+        for new, was in ((self.servo, old.servo), (self.esc, old.esc), (self.nav, old.nav)):
+            for fault in ("silent", "data_silent", "status_silent", "health"):
+                setattr(new, fault, getattr(was, fault))
+        for fault in ("frozen", "heading_offset_deg", "nan"):
+            setattr(self.nav, fault, getattr(old.nav, fault))
+
     def tasks(self) -> tuple[list[Task], list[Task]]:
         """(before the firmware, after the firmware)"""
         r = self.rate_hz
@@ -245,8 +257,10 @@ class Simulation:
 
     def __init__(
         self, cfg: SimConfig, *, clock: Clock | None = None, record: bool = True, can_log: str | None = None,
-        bus: BusSpec | None = None,
+        bus: BusSpec | None = None, boot_s: float = 0.0,
     ) -> None:
+        """`boot_s`: the firmware starts that long after the plant (a reboot: the vehicle is in the
+        water meanwhile); its tasks do nothing until then, and its uptime counts from then."""
         check_reach(cfg)  # ConfigError: a waypoint thousands of km from home
         self.cfg = cfg
         self.params = Params(values=cfg.params)
@@ -307,7 +321,11 @@ class Simulation:
         self.recorder = Recorder(enabled=record)
         self._events = list(cfg.events)
         before, after = self.board.tasks()
-        tasks = [Task("events", self.rate_hz, self._run_events), *before, *self.firmware.tasks(),
+        firmware = self.firmware.tasks()
+        if boot_s > 0:
+            self.firmware.boot_s = boot_s
+            firmware = [Task(t.name, t.rate_hz, _from(boot_s, t.run), t.budget_s) for t in firmware]
+        tasks = [Task("events", self.rate_hz, self._run_events), *before, *firmware,
                  Task("log", self.rate_hz, self._log), *after]
         self.scheduler = Scheduler(self.rate_hz, tasks, clock or LockstepClock())
 
@@ -381,6 +399,14 @@ class Simulation:
     @property
     def now_s(self) -> float:
         return self.scheduler.now_s
+
+
+def _from(start_s: float, run: Callable[[float], None]) -> Callable[[float], None]:
+    """`run`, doing nothing before `start_s`."""
+    def task(now_s: float) -> None:
+        if now_s >= start_s - 1e-9:
+            run(now_s)
+    return task
 
 
 def design_check(rate_hz: int):

@@ -84,6 +84,7 @@ class CommandService:
             M.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._request_protocol_version,
             M.MAV_CMD_GET_HOME_POSITION: self._get_home,
             M.MAV_CMD_PREFLIGHT_STORAGE: self._preflight_storage,
+            M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._reboot,
             M.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
             M.MAV_CMD_MISSION_START: self._mission_start,
         }
@@ -252,6 +253,25 @@ class CommandService:
         if why is None:
             why = self.fw.set_mode(ModeId.AUTO, self.v.now_s)
         return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
+
+    def _reboot(self, ch, p: Params7, msg) -> Outcome:
+        """param1 1: reboot the autopilot, as ArduPilot's GCS_MAVLINK::handle_preflight_reboot
+        answers it: FAILED while armed; UNSUPPORTED for any other param1 (0 nothing, 2 shut down, 3
+        stay in the bootloader: there is none here); else ACCEPTED, the ACK sent, and the vehicle
+        restarts after this tick from what is stored (bridge/harness/emulator.py: `reboot`)."""
+        if self.fw.armed:
+            return Outcome(FAILED, "refused while armed; disarm first")
+        if p.p1 != 1.0:
+            what = {0.0: "do nothing", 2.0: "shut down", 3.0: "reboot into the bootloader"}.get(p.p1)
+            return Outcome(UNSUPPORTED, f"param1 {p.p1!r}{f' ({what})' if what else ''}: only 1 "
+                                        "(reboot the autopilot) is offered")
+        if self.v.reboot is None:
+            return Outcome(DENIED, "this vehicle reboots only with its fleet (restart auvemu run)")
+        why = self.v.reboot()
+        if why is not None:
+            return Outcome(FAILED, why)
+        self.v.statustext("notice", "Rebooting")
+        return Outcome(ACCEPTED)
 
     def _preflight_storage(self, ch, p: Params7, msg) -> Outcome:
         """param1: 0 read parameters from storage, 1 write them, 2 reset them to the values the

@@ -139,6 +139,11 @@ class Link:
     def close(self) -> None:
         pass
 
+    def set_ids(self, sysid: int, compid: int) -> None:
+        """Send as (sysid, compid) from now on (a reboot with another MAV_SYS_ID or MAV_COMP_ID)."""
+        for ch in self.channels:
+            ch.mav.srcSystem, ch.mav.srcComponent = sysid, compid
+
     @property
     def address(self) -> str:
         return self.url
@@ -166,6 +171,10 @@ class TcpServerLink(Link):
     def address(self) -> str:
         host = self.sock.getsockname()[0]
         return f"tcp:{host}:{self.port}"
+
+    def set_ids(self, sysid: int, compid: int) -> None:
+        self._ids = (sysid, compid)  # for the clients still to come
+        super().set_ids(sysid, compid)
 
     def _accept(self) -> None:
         while True:

@@ -122,6 +122,12 @@ class ParamService:
         else:
             self._c_cast.discard(ch)
 
+    def inherit(self, old: "ParamService") -> None:
+        """Keep what `old` knew of its clients' conventions (a reboot: the same clients on the same links)."""
+        for ch in old._c_cast:
+            if not ch.closed:
+                self._c_cast.add(ch)
+
     def value_message(self, index: int, ch: Channel):
         """PARAM_VALUE of the parameter at `index`, encoded for `ch`."""
         p = self.params.table[index]

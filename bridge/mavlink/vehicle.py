@@ -195,6 +195,11 @@ class MavlinkVehicle:
         self.now_s = 0.0
         self.load_source: Callable[[], float] | None = None  # the loop's busy fraction, from its owner
         self.logging_ok: Callable[[], bool] | None = None  # None: no logs; else whether they still write
+        # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, from its owner (bridge/harness/emulator.py): called once the
+        # command is accepted, it returns None when the reboot will follow this tick, else why it cannot;
+        # None: this vehicle cannot reboot alone (a fleet's)
+        self.reboot: Callable[[], str | None] | None = None
+        self.booting_until_s = 0.0  # a reboot's firmware is not up yet: nothing is sent, what arrives is lost
         self._handlers: dict[str, Callable[[Channel, object, float], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "TIMESYNC": self._on_timesync,
@@ -297,8 +302,9 @@ class MavlinkVehicle:
         for ch in self.channels:
             self.send(ch, msg, extension)
 
-    def close(self) -> None:
-        for link in self.links:
+    def close(self, keep_links: bool = False) -> None:
+        """Close the links (unless `keep_links`: a reboot's next vehicle takes them over) and the tlog."""
+        for link in [] if keep_links else self.links:
             link.close()
         if getattr(self, "tlog", None):
             self.tlog.close()
@@ -306,8 +312,11 @@ class MavlinkVehicle:
     # ---- input ------------------------------------------------------------------------------
     def receive(self, now_s: float) -> None:
         self.now_s = now_s
+        booting = now_s < self.booting_until_s - 1e-9
         for link in self.links:
             for ch, data in link.poll():
+                if booting:  # not listening yet: as a rebooting autopilot's buffers, lost
+                    continue
                 self._setup(ch)
                 for msg in ch.parse(data):
                     ch.heard(msg)
@@ -453,6 +462,8 @@ class MavlinkVehicle:
 
     def transmit(self, now_s: float) -> None:
         self.now_s = now_s
+        if now_s < self.booting_until_s - 1e-9:  # silent until its firmware is up: the heartbeat stops
+            return
         tick = round(now_s * self.fw.rate_hz)
         if tick % self.fw.rate_hz == 0:
             self.broadcast(self.heartbeat_message())
