@@ -282,3 +282,31 @@ def test_mavsdk_reads_and_sets_every_integer_parameter_exactly_while_mavproxy_is
         mp.close()
         v.stop()
     assert {n: paramfile.read(v.params)[n] for n in changed} == changed
+
+
+def test_mavsdk_reboots_the_vehicle_sees_it_go_and_come_back_and_the_new_loop_rate_is_in_effect(tmp_path):
+    """MAVSDK's Action.reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1 1) after a parameter that
+    takes effect at the next start: the command is ACKed, the heartbeat stops for longer than
+    MAVSDK's time-out and returns, and the stored value is the one the vehicle then runs with.
+    In real time: MAVSDK's time-out is wall-clock, the vehicle's silence simulated."""
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.param import Param
+
+    udp = free_port(socket.SOCK_DGRAM)
+    v = Vehicle(tmp_path, "--mavlink", f"udpout:127.0.0.1:{udp}", speedup=1.0, duration=600.0)
+    sdk = None
+    try:
+        sdk, system = _mavsdk(udp)
+        param = Param(system)
+        param.set_param_int("LOOP_RATE_HZ", 40)
+        states = Inbox()
+        system.subscribe_is_connected(lambda connected, *a: states.append(connected))
+        Action(system).reboot()  # raises ActionError unless the vehicle ACKs ACCEPTED
+        states.wait(lambda items: False in items, 30, "MAVSDK to see the vehicle go")
+        states.wait(lambda items: items[items.index(False):].count(True) > 0, 30, "MAVSDK to see it come back")
+        assert param.get_param_int("LOOP_RATE_HZ") == 40
+    finally:
+        if sdk is not None:
+            sdk.destroy()
+        out = v.stop()
+    assert "Rebooting" in out and "Rebooted; loop at 40 Hz" in out  # the console of auvemu run says so too
