@@ -310,3 +310,138 @@ def test_mavsdk_reboots_the_vehicle_sees_it_go_and_come_back_and_the_new_loop_ra
             sdk.destroy()
         out = v.stop()
     assert "Rebooting" in out and "Rebooted; loop at 40 Hz" in out  # the console of auvemu run says so too
+
+
+def test_mavproxy_ftp_gets_and_crcs_the_parameter_file_and_a_log_file(tmp_path):
+    """MAVProxy chooses a session ID of its own per transfer and routes every reply by it: `ftp
+    get` completes and `ftp crc` (a host file's CRC32, computed over ticks) comes back, equal to
+    the file's, for the parameter file and for a closed run's file."""
+    from bridge.mavlink.ftp import mavlink_crc32
+
+    logs = closed_runs(tmp_path, 1)
+    (tmp_path / "vehicle.parm").write_text("# tuned\nHSM_BETA 1.25\n")
+    port = free_port()
+    v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", speedup=2.0, duration=600.0)
+    mp = Console(f"tcp:127.0.0.1:{port}", "--no-state", cwd=tmp_path)
+    files = {"/params/vehicle.parm": tmp_path / "vehicle.parm", "/logs/run-0001/run.csv": logs / "run-0001" / "run.csv"}
+    try:
+        mp.expect("Detected vehicle 1:1")
+        for remote, host in files.items():
+            local = tmp_path / ("got-" + host.name)
+            mp.send(f"ftp get {remote} {local}")
+            done = mp.expect_re(rf"Wrote (\d+) bytes to {local}", timeout=60)
+            assert int(done.group(1)) == host.stat().st_size
+            assert local.read_bytes() == host.read_bytes()
+            mp.send(f"ftp crc {remote}")
+            crc = mp.expect_re(rf"crc: {remote} 0x([0-9a-f]{{8}})", timeout=60)
+            assert int(crc.group(1), 16) == mavlink_crc32(host.read_bytes())
+    finally:
+        mp.close()
+        v.stop()
+    assert not [line for line in mp.printed() if "timed out" in line or "no sessions" in line]
+
+
+def test_mavsdk_downloads_a_file_while_a_pymavlink_client_holds_a_session_with_the_same_id(tmp_path):
+    """MAVSDK always uses session 0; a pymavlink client has already opened a file on its session 0
+    and keeps it open: each reads its own file (the sessions are each client's, as ArduPilot keys
+    them), and the pymavlink client's session is still there afterwards."""
+    from mavsdk.plugins.ftp import Ftp
+    from mavsdk.plugins.ftp.ftp import FtpResult
+    from pymavlink import mavutil
+
+    from bridge.mavlink import ftp as F
+
+    logs = closed_runs(tmp_path, 1)
+    (tmp_path / "vehicle.parm").write_text("# tuned\nHSM_BETA 1.25\n")
+    udp, tcp = free_port(socket.SOCK_DGRAM), free_port()
+    v = Vehicle(tmp_path, "--mavlink", f"udpout:127.0.0.1:{udp}", "--mavlink", f"tcpin:127.0.0.1:{tcp}",
+                speedup=2.0, duration=600.0)
+    gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp}", source_system=200, source_component=190,
+                                     dialect="all")
+    sdk = None
+
+    def ask(seq: int, opcode: int, data: bytes = b"", size: int | None = None, offset: int = 0):
+        payload = F.HEADER.pack(seq, 0, opcode, len(data) if size is None else size, 0, 0, 0, offset) + data
+        gcs.mav.file_transfer_protocol_send(0, 1, 1, list(payload.ljust(251, b"\0")))
+        while True:
+            m = gcs.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=10)
+            assert m is not None, f"no reply to opcode {opcode}"
+            p = bytes(m.payload)
+            if F.HEADER.unpack_from(p)[0] == seq + 1:
+                return p
+
+    try:
+        gcs.wait_heartbeat(timeout=10)
+        opened = ask(10, F.OPEN_RO, b"/params/vehicle.parm")
+        assert (opened[2], opened[3]) == (0, F.ACK)  # session 0, ACK
+        sdk, system = _mavsdk(udp)
+        got = tmp_path / "got"
+        got.mkdir()
+        res = Inbox()
+        Ftp(system).download_async("/logs/run-0001/can.log", str(got), True, lambda r, p, *a: res.append(r))
+        res.wait(lambda items: any(r != FtpResult.NEXT for r in items), 90, "MAVSDK's download")
+        assert [r for r in res if r != FtpResult.NEXT] == [FtpResult.SUCCESS]
+        assert (got / "can.log").read_bytes() == (logs / "run-0001" / "can.log").read_bytes()
+        read = ask(11, F.READ, size=239)  # the pymavlink client's session 0 is its own still
+        assert read[3] == F.ACK and read[12:12 + read[4]] == (tmp_path / "vehicle.parm").read_bytes()
+        assert ask(12, F.TERMINATE)[3] == F.ACK
+    finally:
+        if sdk is not None:
+            sdk.destroy()
+        gcs.close()
+        v.stop()
+
+
+def test_a_pymavlink_client_gets_a_resent_open_answered_once_message_interval_and_addressed_timesync(tmp_path):
+    """Against `auvemu run`: an OpenFileRO sent again with its sequence number gets the same
+    answer and opens nothing more (a second file on that session would be refused, and a
+    TerminateSession closes the one there is); REQUEST_MESSAGE(MESSAGE_INTERVAL, param2 = ID);
+    TIMESYNC answered to the requester."""
+    from pymavlink import mavutil
+
+    from bridge.mavlink import ftp as F
+
+    tcp = free_port()
+    v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{tcp}", speedup=2.0, duration=600.0)
+    gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp}", source_system=255, source_component=190,
+                                     dialect="all")
+    M = mavutil.mavlink
+    try:
+        gcs.wait_heartbeat(timeout=10)
+        path = b"/metadata/general.json"
+
+        def request(seq: int, session: int, opcode: int, data: bytes = b"") -> bytes:
+            payload = F.HEADER.pack(seq, session, opcode, len(data), 0, 0, 0, 0) + data
+            gcs.mav.file_transfer_protocol_send(0, 1, 1, list(payload.ljust(251, b"\0")))
+            while True:
+                p = bytes(gcs.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=10).payload)
+                if p[2] == session:
+                    return p
+
+        replies = [request(40, 7, F.OPEN_RO, path)]
+        for _ in range(2):  # the first answer "lost": sent again with its sequence number, after a
+            request(0, 8, F.LIST, b"/")  # request of another transfer of the same client came in between
+            replies.append(request(40, 7, F.OPEN_RO, path))
+        assert replies[0] == replies[1] == replies[2] and replies[0][3] == F.ACK and replies[0][2] == 7
+        payload = F.HEADER.pack(41, 7, F.TERMINATE, 0, 0, 0, 0, 0)
+        gcs.mav.file_transfer_protocol_send(0, 1, 1, list(payload.ljust(251, b"\0")))
+        assert bytes(gcs.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=10).payload)[3] == F.ACK
+        payload = F.HEADER.pack(42, 7, F.READ, 10, 0, 0, 0, 0)  # one session was opened, and it is closed
+        gcs.mav.file_transfer_protocol_send(0, 1, 1, list(payload.ljust(251, b"\0")))
+        nak = bytes(gcs.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=10).payload)
+        assert (nak[3], nak[12]) == (F.NAK, F.INVALID_SESSION)
+
+        gcs.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_MESSAGE_INTERVAL,
+                                  M.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
+        interval = gcs.recv_match(type="MESSAGE_INTERVAL", blocking=True, timeout=10)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert (interval.message_id, interval.interval_us) == (M.MAVLINK_MSG_ID_HEARTBEAT, 1_000_000)
+
+        gcs.mav.timesync_send(0, 987654321)
+        ts = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=10)
+        assert ts.ts1 == 987654321 and ts.tc1 > 0
+        assert tuple(ts.get_msgbuf()[10:-2][16:18]) == (255, 190)  # target_system, target_component
+    finally:
+        gcs.close()
+        v.stop()
