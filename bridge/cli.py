@@ -1108,7 +1108,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--realtime-priority", type=int, metavar="N", help=PRIORITY_HELP)
     r.add_argument("--mavlink", action="append", metavar="URL",
                    help="an endpoint (repeatable): tcpin:HOST:PORT (a server), tcp:HOST:PORT (a client), "
-                        "udpin:HOST:PORT (listen), udpout:HOST:PORT or udpbcast:HOST:PORT (send); 'default' is "
+                        "udpin:HOST:PORT (listen), udpout:HOST:PORT or udpbcast:HOST:PORT (send), "
+                        "serial:DEVICE:BAUD or DEVICE:BAUD (a serial port: /dev/ttyUSB0:57600); 'default' is "
                         "tcpin:127.0.0.1:5760 and udpout:127.0.0.1:14550 (default: those two)")
     r.add_argument("--params", metavar="FILE",
                    help="parameters set from a ground station persist here, .parm (MAVProxy) or .params (QGC) "

@@ -161,3 +161,77 @@ class Inbox:
 
     def __iter__(self):
         return iter(list(self.items))
+
+
+class PtyWire:
+    """Pseudo-terminals joined as one wire, for programs that open a serial port by its path:
+    what one writes to its port, every other reads from its own, nothing comes back to the
+    writer (a null-modem cable for two; for `slcan=True`, a CAN bus of slcan adapters: whole
+    lines, only the frames ('T', 't', 'R', 'r'), as each adapter puts on the bus what it is told
+    to send; its own commands, O, C, S8, are the adapter's, ACKed with a CR as an adapter does).
+    Each port is in raw mode from the start, as a UART is. What a reader has not taken yet waits
+    for it, as a USB adapter's flow control keeps it, never cut in the middle of a line. A thread
+    carries the bytes; `close()` stops it."""
+
+    FRAMES = tuple(b"TtRr")
+
+    def __init__(self, ports: int = 2, slcan: bool = False) -> None:
+        import os
+        import tty
+
+        self._os = os
+        self.slcan = slcan
+        self._pairs = [os.openpty() for _ in range(ports)]
+        for master, slave in self._pairs:
+            tty.setraw(slave)  # no line discipline: no echo, no waiting for a newline
+            os.set_blocking(master, False)
+        self.paths = [os.ttyname(slave) for _, slave in self._pairs]
+        self.carried = [0] * ports  # bytes (or slcan frames) that came from each port
+        self._partial = [b""] * ports
+        self._out = [bytearray() for _ in range(ports)]  # waiting for each port's reader
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _take(self, i: int, data: bytes) -> None:
+        """What port i wrote: onto the others' queues (an slcan line whole, or ACKed back)."""
+        if self.slcan:
+            lines = (self._partial[i] + data).split(b"\r")
+            self._partial[i] = lines.pop()
+            frames = [line for line in lines if line and line[0] in self.FRAMES]
+            self.carried[i] += len(frames)
+            self._out[i] += b"\r" * (len(lines) - len(frames))  # the adapter's own commands, ACKed
+            data = b"".join(line + b"\r" for line in frames)
+        else:
+            self.carried[i] += len(data)
+        for j, out in enumerate(self._out):
+            if j != i:
+                out += data
+
+    def _run(self) -> None:
+        import select
+
+        os = self._os
+        masters = [m for m, _ in self._pairs]
+        while not self._stop.is_set():
+            pending = [m for m, out in zip(masters, self._out) if out]
+            readable, writable, _ = select.select(masters, pending, [], 0.05)
+            for fd in readable:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:  # nothing after all, or no one has the port open at the moment
+                    continue
+                self._take(masters.index(fd), data)
+            for fd in writable:
+                out = self._out[masters.index(fd)]
+                try:
+                    del out[:os.write(fd, out)]
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        for m, s in self._pairs:
+            self._os.close(m)
+            self._os.close(s)

@@ -6,11 +6,18 @@ multicast, ArduPilot SITL's and the DroneCAN GUI tool's wire: bridge/bus/mcast.p
 `remote:ws://127.0.0.1:54701/` (python-can-remote), `socketcan:can0` or `slcan:/dev/ttyACM0`;
 `memory` selects the in-memory twin (no CAN framing at all, the benchmark's "core" layer). The
 interface is any that python-can knows.
+
+`slcan:PORT` is a serial CAN adapter (a CANable, a USBtin: python-can's slcan, through pyserial,
+the `serial` extra) at 1 Mbit/s. One process holds the port, and an adapter does not hand back the
+frames it sends, so the two halves of a vehicle cannot share one: `auvemu run` refuses it, and
+`auvemu plant` and `auvemu autopilot` each take an adapter of their own on the one bus.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import itertools
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +25,8 @@ import can
 
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv")
 IN_PROCESS = ("memory", "loopback", "virtual")
+# a serial adapter: one opener per port, its own frames not handed back (see the module docstring)
+ONE_NODE_PER_PORT = ("slcan",)
 # buses that may lose or reorder frames (datagrams) or carry foreign nodes: paced runs only across processes
 NO_SPLIT_LOCKSTEP = ("mcast", "udp_multicast")
 BITRATE = 1_000_000
@@ -45,6 +54,13 @@ class BusSpec:
     @property
     def in_process(self) -> bool:
         return self.interface in IN_PROCESS
+
+    def check_in_process(self) -> None:
+        """BusSpecError unless two ports of one process can join this bus on one channel (`auvemu run`)."""
+        if self.interface in ONE_NODE_PER_PORT:
+            raise BusSpecError(f"--can {self}: one serial adapter cannot carry both halves of a vehicle in one "
+                               "process (an adapter does not hand back its own frames); run `auvemu autopilot` "
+                               "and `auvemu plant`, each on its own adapter on the one bus")
 
     @property
     def split_lockstep(self) -> bool:
@@ -100,10 +116,23 @@ def open_bus(spec: BusSpec, channel=None) -> can.BusABC:
         kwargs = {"receive_own_messages": False}
     elif spec.interface in ("slcan", "pcan", "kvaser", "vector", "ixxat", "gs_usb"):
         kwargs = {"bitrate": BITRATE}
+    if spec.interface in ONE_NODE_PER_PORT and importlib.util.find_spec("serial") is None:
+        raise BusSpecError(f"--can {spec}: a serial adapter needs pyserial: pip install 'auvemu[serial]'")
     try:
         return can.Bus(interface=spec.interface, channel=ch, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as e:
-        raise BusSpecError(f"--can {spec}: cannot open the bus: {e}") from None
+        raise BusSpecError(f"--can {spec}: cannot open the bus: {_why(e)}") from None
+
+
+def _why(e: BaseException) -> str:
+    """An error in one line: the operating system's words where an OSError lies underneath
+    (python-can wraps pyserial's, whose text repeats the device and the errno twice)."""
+    cause: BaseException | None = e
+    while cause is not None:
+        if isinstance(cause, OSError) and cause.errno:
+            return os.strerror(cause.errno)
+        cause = cause.__cause__ or cause.__context__
+    return " ".join(str(e).split()) or type(e).__name__
 
 
 def private_channel(base: str = "auvemu", interface: str = "virtual"):

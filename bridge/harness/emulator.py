@@ -152,6 +152,7 @@ class Emulator:
         self._sources = dict(config_file=config_file, mission=mission, overrides=overrides, params_file=params_file,
                              mission_file=mission_file)
         prep = self._prepare(require_mission_items)
+        (bus or prep.run_cfg.bus).check_in_process()  # before the links and the logs, as every refusal
         links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
         clock = LockstepClock() if speedup is None else WallClock(speedup)
         self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,

@@ -279,6 +279,7 @@ class Simulation:
             self.layers = ("core",)
             self.can_channel = None
         else:
+            self.bus_spec.check_in_process()
             if self.bus_spec.interface == "loopback":
                 self.can_channel = private_channel(self.bus_spec.channel or "auvemu", "loopback")
                 ch_name = self.can_channel.name

@@ -4,8 +4,10 @@ A *link* is one endpoint given by a pymavlink connection string. It has one or m
 the conversations with individual peers, each with its own MAVLink parser, sequence numbers and
 signing state. `tcpin:HOST:PORT` is a real multi-client server (pymavlink's own serves one client
 and misses disconnects); `udpout:`/`udpbcast:` and `udpin:`/`udp:` are plain datagram sockets; a
-`tcp:` client goes through `pymavlink.mavutil`. Every other string is refused, in one line naming
-the forms accepted (`FORMS`).
+`tcp:` client goes through `pymavlink.mavutil`; `serial:DEVICE:BAUD`, or `DEVICE:BAUD` as pymavlink
+writes a serial port (`/dev/ttyUSB0:57600`, `COM3:57600`), is a telemetry radio or a companion
+computer's UART, through pyserial (the `serial` extra), read and written without blocking. Every
+other string is refused, in one line naming the forms accepted (`FORMS`).
 
 Writes never block: a peer that cannot keep up (a full TCP send buffer in a sped-up run) loses
 what does not fit, and the drop is counted.
@@ -16,6 +18,8 @@ from __future__ import annotations
 import errno
 import hashlib
 import hmac
+import os
+import re
 import socket
 from dataclasses import dataclass
 from typing import Callable
@@ -93,7 +97,11 @@ class Channel:
 
 
 FORMS = ("tcpin:HOST:PORT (a server), tcp:HOST:PORT (a client), udpin:HOST:PORT or udp:HOST:PORT (listen), "
-         "udpout:HOST:PORT or udpbcast:HOST:PORT (send), PORT 0 to 65535")
+         "udpout:HOST:PORT or udpbcast:HOST:PORT (send), PORT 0 to 65535; serial:DEVICE:BAUD or DEVICE:BAUD "
+         "(a serial port, e.g. /dev/ttyUSB0:57600)")
+# pymavlink's way of naming a serial port: a device path (or a Windows COM port) and its baud rate
+_SERIAL = re.compile(r"(?P<device>(?:/dev/|COM\d).*?)[:,](?P<baud>[^:,]*)$", re.IGNORECASE)
+_SERIAL_ANY = re.compile(r"(?P<device>.+)[:,](?P<baud>[^:,]*)$")  # after serial:, any device path
 _SCHEMES = ("tcpin", "tcp", "udpin", "udp", "udpout", "udpbcast")
 
 
@@ -345,9 +353,84 @@ class MavutilLink(Link):
             pass
 
 
+class SerialLink(Link):
+    """`serial:DEVICE:BAUD` (or pymavlink's `DEVICE:BAUD`): one peer at the other end of the wire,
+    read and written without blocking; what the port cannot take now (a radio slower than the
+    telemetry) is dropped and counted, as a full TCP buffer's is."""
+
+    def __init__(self, url: str, device: str, baud: int, sysid: int, compid: int, where: str | None = None) -> None:
+        super().__init__(url)
+        try:
+            import serial
+        except ImportError:
+            raise LinkError(f"{_where(url, where)}: a serial port needs pyserial: pip install 'auvemu[serial]'") from None
+        try:
+            self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0)
+        except (serial.SerialException, OSError, ValueError) as e:
+            errno_ = getattr(e, "errno", None)  # pyserial wraps the OSError: its text repeats the device
+            why = os.strerror(errno_) if errno_ else one_line(str(e) or type(e).__name__)
+            raise LinkError(f"{_where(url, where)}: cannot open {device}: {why}") from None
+        self.device = device
+        self.error: str | None = None  # why the port stopped working (unplugged), if it did
+        self._fd = self.port.fileno() if os.name == "posix" else None
+        self.channels.append(Channel(self, url, self._send, sysid, compid))
+
+    def _send(self, data: bytes) -> None:
+        if self.error:
+            return
+        try:
+            # the descriptor directly on POSIX: pyserial's write retries EAGAIN on a non-blocking port
+            n = os.write(self._fd, data) if self._fd is not None else self.port.write(data)
+        except BlockingIOError:
+            n = 0
+        except OSError as e:  # the device went away
+            self.error = e.strerror or str(e)
+            n = 0
+        self.counters.bytes_out += n or 0
+        if (n or 0) < len(data):
+            self.counters.write_drops += 1
+
+    def poll(self) -> list[tuple[Channel, bytes]]:
+        if self.error:
+            return []
+        try:
+            data = self.port.read(TCP_READ)
+        except OSError as e:  # pyserial's SerialException is one: the device went away
+            self.error = getattr(e, "strerror", None) or one_line(str(e))
+            return []
+        if not data:
+            return []
+        self.counters.bytes_in += len(data)
+        return [(self.channels[0], bytes(data))]
+
+    def close(self) -> None:
+        try:
+            self.port.close()
+        except OSError:
+            pass
+
+
+def _serial(url: str, where: str | None) -> tuple[str, int] | None:
+    """(device, baud) for a serial connection string, None for any other; LinkError for a bad baud rate."""
+    body = url[len("serial:"):] if url.lower().startswith("serial:") else url
+    found = (_SERIAL_ANY if body is not url else _SERIAL).match(body)
+    if found is None:
+        if body is not url:
+            raise LinkError(f"{_where(url, where)}: expected serial:DEVICE:BAUD, e.g. serial:/dev/ttyUSB0:57600")
+        return None
+    device, baud = found.group("device", "baud")
+    if not (baud.isascii() and baud.isdigit() and 0 < int(baud) <= 20_000_000):
+        raise LinkError(f"{_where(url, where)}: baud rate {baud!r}: expected a positive integer, e.g. "
+                        f"{device}:57600 (a telemetry radio) or {device}:921600 (a companion computer)")
+    return device, int(baud)
+
+
 def open_link(url: str, sysid: int, compid: int, where: str | None = None) -> Link:
     """Open one endpoint. `where` names it in a LinkError's message (default `--mavlink URL`):
     a fleet file's key, say, so that a bad value is blamed on what gave it."""
+    serial_port = _serial(url, where)
+    if serial_port is not None:
+        return SerialLink(url, *serial_port, sysid, compid, where)
     scheme, sep, rest = url.partition(":")
     if not sep or scheme not in _SCHEMES:
         raise LinkError(f"{_where(url, where)}: expected a pymavlink connection string: {FORMS}")

@@ -22,7 +22,14 @@ def host_port(scheme: str) -> str:
 
 BAD = [
     ("bogus:xyz", f"--mavlink bogus:xyz: {NOT_A_STRING}"),
-    ("serial:", f"--mavlink serial:: {NOT_A_STRING}"),
+    ("serial:", "--mavlink serial:: expected serial:DEVICE:BAUD, e.g. serial:/dev/ttyUSB0:57600"),
+    ("serial:/dev/ttyUSB0", "--mavlink serial:/dev/ttyUSB0: expected serial:DEVICE:BAUD, e.g. serial:/dev/ttyUSB0:57600"),
+    ("/dev/ttyUSB0:fast", "--mavlink /dev/ttyUSB0:fast: baud rate 'fast': expected a positive integer, e.g. "
+                          "/dev/ttyUSB0:57600 (a telemetry radio) or /dev/ttyUSB0:921600 (a companion computer)"),
+    ("serial:/dev/auvemu-no-such-port:57600",
+     "--mavlink serial:/dev/auvemu-no-such-port:57600: cannot open /dev/auvemu-no-such-port: No such file or directory"),
+    ("/dev/auvemu-no-such-port,115200",
+     "--mavlink /dev/auvemu-no-such-port,115200: cannot open /dev/auvemu-no-such-port: No such file or directory"),
     ("", f"--mavlink '': {NOT_A_STRING}"),
     ("nowhere", f"--mavlink nowhere: {NOT_A_STRING}"),
     ("udpout:", f"--mavlink udpout:: {host_port('udpout')}"),
@@ -66,6 +73,34 @@ def test_auvemu_run_refuses_a_malformed_mavlink_in_one_line_exit_2(url, message,
                        capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert (r.returncode, r.stderr) == (2, f"auvemu: error: {message}\n")
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("url, device, baud", [
+    ("serial:/dev/ttyUSB0:57600", "/dev/ttyUSB0", 57600), ("/dev/ttyUSB0:57600", "/dev/ttyUSB0", 57600),
+    ("/dev/ttyACM1,921600", "/dev/ttyACM1", 921600), ("COM3:57600", "COM3", 57600),
+    ("serial:/tmp/ttyV0:115200", "/tmp/ttyV0", 115200),  # after serial:, any path (a socat pty, say)
+])
+def test_serial_connection_strings_name_the_device_and_its_baud_rate(monkeypatch, url, device, baud):
+    import serial
+
+    from bridge.mavlink import links
+
+    opened = []
+
+    class FakePort:
+        def __init__(self, port, baudrate, timeout, write_timeout):
+            opened.append((port, baudrate, timeout, write_timeout))
+
+        def fileno(self):
+            return -1
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(serial, "Serial", FakePort)
+    link = links.open_link(url, 1, 1)
+    assert isinstance(link, links.SerialLink) and opened == [(device, baud, 0, 0)]  # never blocking
+    link.close()
 
 
 def test_the_label_names_where_the_string_came_from():
