@@ -301,12 +301,15 @@ class FtpService:
         return HEADER.pack(seq & 0xFFFF, session, opcode, len(data), req, burst_complete, 0, offset) + data
 
     def _reply(self, ch, client: Client, sid: int, request: bytes, payload: bytes) -> None:
-        key = (client, sid)
+        self._remember((client, sid), request, payload)
+        self._send(ch, client, payload)
+
+    def _remember(self, key: tuple, request: bytes, payload: bytes | None) -> None:
+        """The last answer on (client, session), for a repeat of its request (None: still to come)."""
         self._replies.pop(key, None)
         self._replies[key] = (request, payload)
         while len(self._replies) > REPLAY_KEEP:
             self._replies.pop(next(iter(self._replies)))
-        self._send(ch, client, payload)
 
     def _nak(self, seq: int, session: int, req: int, code: int, err: int | None = None) -> bytes:
         self.counters.naks += 1
@@ -329,11 +332,8 @@ class FtpService:
         last = self._replies.get(key)
         if last is not None and last[0] == request and opcode != BURST:  # repeated: the same answer
             self.counters.repeats += 1
-            self._send(ch, client, last[1])
-            return
-        job = self.crc_jobs.get(key)
-        if job is not None and job.request == request:  # repeated while its CRC is still being computed
-            self.counters.repeats += 1
+            if last[1] is not None:  # (None: a CRC32 still being computed; its answer is on its way)
+                self._send(ch, client, last[1])
             return
         if size > DATA_MAX:
             self._reply(ch, client, sid, request, self._nak(seq, sid, opcode, INVALID_DATA_SIZE))
@@ -479,6 +479,7 @@ class FtpService:
         while len(self.crc_jobs) >= MAX_SESSIONS:  # bounded: the oldest gives way
             self.crc_jobs.pop(next(iter(self.crc_jobs))).handle.close()
         self.crc_jobs[key] = CrcJob(ch, client, sid, request, seq, handle)
+        self._remember(key, request, None)  # answered later: a repeat meanwhile waits for that answer
         return None
 
     def _close(self, key: tuple) -> None:
@@ -506,7 +507,9 @@ class FtpService:
                 job.handle.close()
                 if not job.ch.closed:
                     payload = self._pack(job.seq + 1, job.sid, ACK, CRC32, 0, struct.pack("<I", job.crc))
-                    self._reply(job.ch, job.client, job.sid, job.request, payload)
+                    if self._replies.get(key, (None,))[0] == job.request:  # no later request on the session
+                        self._remember(key, job.request, payload)
+                    self._send(job.ch, job.client, payload)
         for s in list(self.sessions.values()):
             b = s.burst
             while b is not None and b.left > 0 and budget.take(b.chunk + 32):

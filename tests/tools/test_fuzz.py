@@ -324,6 +324,42 @@ def test_services_campaign_of_20k_ftp_and_log_requests_finds_nothing():
     for code in (F.FAIL_ERRNO, F.INVALID_DATA_SIZE, F.INVALID_SESSION, F.EOF, F.UNKNOWN_COMMAND, F.FILE_PROTECTED,
                  F.FILE_NOT_FOUND):
         assert c["naks_by_error"].get(str(code), 0) > 0, f"no NAK {code} in 20 000 requests"
+    # three clients at once, their sessions their own: retransmissions answered again, sessions opened
+    # by one taken by none, idle ones given way to a newcomer
+    assert c["ftp_retransmissions"] > 100 and c["ftp_repeats_answered"] >= c["ftp_retransmissions"]
+    assert c["ftp_retransmitted_acks"] > 20 and c["ftp_sessions_most"] >= 3
+
+
+def test_the_services_campaign_would_see_a_retransmission_acted_on_twice(monkeypatch):
+    """The retransmission check can fail: a vehicle that keeps no last answer acts on a resent
+    OpenFileRO again (and refuses it: the session has its file already)."""
+    from bridge.mavlink import ftp as F
+
+    monkeypatch.setattr(F, "REPLAY_KEEP", 0)
+    (r,) = campaign.fuzz_services(3000, seed=4)
+    assert any("sent again" in x and "acted on twice" in x for x in r.findings), r.findings
+
+
+def test_the_services_campaign_would_see_a_leaked_session(monkeypatch):
+    """The leak check can fail: a vehicle whose TerminateSession answers ACK but keeps the file
+    open holds a session its client has closed."""
+    from bridge.mavlink import ftp as F
+
+    close = F.FtpService._close
+    monkeypatch.setattr(F.FtpService, "_handle", _terminate_keeps_the_session(F.FtpService._handle))
+    (r,) = campaign.fuzz_services(3000, seed=4)
+    assert any("a leak" in x for x in r.findings), r.findings
+    assert close is F.FtpService._close
+
+
+def _terminate_keeps_the_session(handle):
+    from bridge.mavlink import ftp as F
+
+    def broken(self, ch, client, seq, sid, opcode, *rest):
+        if opcode in (F.TERMINATE, F.RESET):
+            return self._pack(seq + 1, sid, F.ACK, opcode)  # says it closed, closes nothing
+        return handle(self, ch, client, seq, sid, opcode, *rest)
+    return broken
 
 
 def test_the_services_campaign_would_see_a_tree_that_follows_links_out(monkeypatch):
@@ -350,8 +386,9 @@ def test_the_services_campaign_would_see_a_tree_that_follows_links_out(monkeypat
                 h.link.feed(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload.ljust(251, b"\0")))
                             .pack(h.mav))
             h.tick()
-        sid = next(iter(h.vehicle.ftp.sessions), None)
-        assert sid is not None
+        key = next(iter(h.vehicle.ftp.sessions), None)
+        assert key is not None
+        sid = key[1]
         payload = F.HEADER.pack(9100, sid, F.READ, 100, 0, 0, 0, 0)
         h.link.feed(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload.ljust(251, b"\0"))).pack(h.mav))
         h.tick()
