@@ -331,13 +331,14 @@ def test_mavproxy_ftp_gets_and_crcs_the_parameter_file_and_a_log_file(tmp_path):
             mp.send(f"ftp get {remote} {local}")
             done = mp.expect_re(rf"Wrote (\d+) bytes to {local}", timeout=60)
             assert int(done.group(1)) == host.stat().st_size
-            assert local.read_bytes() == host.read_bytes()
             mp.send(f"ftp crc {remote}")
             crc = mp.expect_re(rf"crc: {remote} 0x([0-9a-f]{{8}})", timeout=60)
             assert int(crc.group(1), 16) == mavlink_crc32(host.read_bytes())
     finally:
         mp.close()
         v.stop()
+    for host in files.values():  # read once MAVProxy has closed them: it prints "Wrote" before it does
+        assert (tmp_path / ("got-" + host.name)).read_bytes() == host.read_bytes()
     assert not [line for line in mp.printed() if "timed out" in line or "no sessions" in line]
 
 

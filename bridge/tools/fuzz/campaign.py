@@ -212,8 +212,8 @@ def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.Argument
         prog="auvemu fuzz",
         usage="auvemu fuzz [options]",
         description="Fuzz the vehicle's inputs in-process, in simulated time: MAVLink bytes, CAN frames, "
-                    "configuration, mission and parameter files, and the FTP and log services. Prints a JSON "
-                    "summary.")
+                    "configuration, mission and parameter files, and the FTP and log services (three FTP clients "
+                    "at once, with their own sessions and retransmissions). Prints a JSON summary.")
     ap.add_argument("--target", choices=(*TARGETS, "all"), default="all",
                     help="what to fuzz (default: all of them)")
     ap.add_argument("--inputs", type=int, default=None, metavar="N",
