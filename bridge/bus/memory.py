@@ -69,8 +69,8 @@ class MemoryEndpoint:
             raise ValueError(f"memory bus: {service.name} needs its destination (and a response its transfer ID)")
         if transfer_id is None:
             transfer_id = self._tid.next(service.service_id, src, dest_node_id)
-        self._bus._deliver_service(self, ServiceReceived(src, dest_node_id, message, transfer_id,
-                                                         REQUEST_PRIORITY if priority is None else priority, self.now_s))
+        priority = REQUEST_PRIORITY if priority is None else priority
+        self._bus._deliver_service(self, ServiceReceived(src, dest_node_id, message, transfer_id, priority, self.now_s))
 
     def receive(self) -> list:
         q = self._queue

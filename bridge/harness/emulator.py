@@ -469,7 +469,13 @@ class Emulator:
             rate = rate_at_most(self.sim.rate_hz, task.rate_hz) if task.rate_hz >= 1 else task.rate_hz
             self.sim.scheduler.add(Task(task.name, rate, task.run, task.budget_s))
         self.reboots += 1
-        fw.event(BOOT_TIME_S, "notice", f"Rebooted; loop at {self.sim.rate_hz} Hz")
+        said = []
+
+        def announce(now_s: float) -> None:  # once the firmware is up: to the ground station and the console
+            if not said and now_s >= BOOT_TIME_S - 1e-9:
+                said.append(now_s)
+                fw.event(now_s, "notice", f"Rebooted; loop at {self.sim.rate_hz} Hz")
+        self.sim.scheduler.add(Task("reboot_notice", 1, announce))
 
     def close(self) -> None:
         """Stop the links, flush the logs, and save the parameters if their last save failed

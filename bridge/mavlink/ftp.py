@@ -487,6 +487,14 @@ class FtpService:
         if s is not None:
             s.handle.close()
 
+    def close(self) -> None:
+        """Close every file open (the vehicle stops, or reboots)."""
+        for key in list(self.sessions):
+            self._close(key)
+        for job in self.crc_jobs.values():
+            job.handle.close()
+        self.crc_jobs.clear()
+
     def _expire(self, now_s: float) -> None:
         for s in list(self.sessions.values()):
             if now_s - s.used_s > SESSION_TIMEOUT_S or s.ch.closed:

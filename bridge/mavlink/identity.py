@@ -115,7 +115,8 @@ class Identity:
         (bridge/mavlink/params.py), whose capability bit it then carries instead of byte-wise's."""
         caps = CAPABILITIES
         if c_cast:
-            caps = caps & ~M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            caps &= ~M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            caps |= M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
         return M.MAVLink_autopilot_version_message(
             caps, firmware_version(self.version), 0, 0, 0, custom_version(self.git_hash), [0] * 8, [0] * 8,
             0, 0, self.uid, self.uid2)

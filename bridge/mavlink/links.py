@@ -363,7 +363,8 @@ class SerialLink(Link):
         try:
             import serial
         except ImportError:
-            raise LinkError(f"{_where(url, where)}: a serial port needs pyserial: pip install 'auvemu[serial]'") from None
+            raise LinkError(f"{_where(url, where)}: a serial port needs pyserial: "
+                            "pip install 'auvemu[serial]'") from None
         try:
             self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0)
         except (serial.SerialException, OSError, ValueError) as e:

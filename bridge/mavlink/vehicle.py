@@ -306,6 +306,8 @@ class MavlinkVehicle:
         """Close the links (unless `keep_links`: a reboot's next vehicle takes them over) and the tlog."""
         for link in [] if keep_links else self.links:
             link.close()
+        if getattr(self, "ftp", None):
+            self.ftp.close()
         if getattr(self, "tlog", None):
             self.tlog.close()
 

@@ -29,6 +29,10 @@ class MavlinkHarness:
         self.vehicle = self.emu.vehicle
         self.link = FuzzLink(self.vehicle.sysid, self.vehicle.compid)
         self.vehicle.links.append(self.link)
+        # a reboot would replace the vehicle this harness and its oracle watch: MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+        # is fuzzed for its refusals (DENIED here, UNSUPPORTED, FAILED armed); the reboot itself is
+        # tested in tests/mavlink/test_reboot.py
+        self.vehicle.reboot = None
         self.gen = MavGen(self.rng, self.vehicle)
         self.oracle = MavOracle(self.vehicle, self.findings)
         self.per_tick = per_tick

@@ -338,6 +338,8 @@ class MavGen:
             p[1] = rng.choice((0.0, 1.0, 2.0, 5.0, -1.0, 1e9, NAN, float(rng.randrange(70))))
         elif command == c.MAV_CMD_PREFLIGHT_STORAGE:
             p[0] = rng.choice((0.0, 1.0, 2.0, 3.0, NAN))
+        elif command == c.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            p[0] = rng.choice((0.0, 1.0, 1.0, 2.0, 3.0, NAN))
         elif command in (c.MAV_CMD_DO_SET_MISSION_CURRENT, c.MAV_CMD_MISSION_START):
             p[0] = rng.choice((0.0, 1.0, 2.0, -1.0, 1e9, 2.5, NAN, INF))
         return p

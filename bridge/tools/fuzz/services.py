@@ -119,7 +119,8 @@ class ServicesHarness:
         self.emu.step(0.02)
         self.watch = LoopWatch(self.emu, self.findings)
         self.per_tick = per_tick
-        self.clients = [Client("hostile", GCS, "hostile", self.link), Client("mavproxy", (255, 230), "mavproxy", self.link),
+        self.clients = [Client("hostile", GCS, "hostile", self.link),
+                        Client("mavproxy", (255, 230), "mavproxy", self.link),
                         Client("mavsdk", (245, 190), "mavsdk", self.link2)]
         for c in self.clients:
             c.mav = M.MAVLink(None, *c.ids)
