@@ -63,8 +63,21 @@ class Vehicle:
         finally:
             sel.close()
         self.output: list[str] = []
-        self._reader = threading.Thread(target=lambda: self.output.extend(self.proc.stdout), daemon=True)
+        self._printed = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self._printed:
+                self.output.append(line)
+                self._printed.notify_all()
+
+    def expect(self, text: str, timeout: float = 30.0) -> None:
+        """Wait until the vehicle has printed a line holding `text`."""
+        with self._printed:
+            assert self._printed.wait_for(lambda: any(text in line for line in self.output), timeout), \
+                f"auvemu run never printed {text!r}; it printed:\n" + "".join(self.output[-40:])
 
     def stop(self) -> str:
         """SIGTERM: the vehicle stops cleanly, flushes its logs; its output."""

@@ -305,11 +305,12 @@ def test_mavsdk_reboots_the_vehicle_sees_it_go_and_come_back_and_the_new_loop_ra
         states.wait(lambda items: False in items, 30, "MAVSDK to see the vehicle go")
         states.wait(lambda items: items[items.index(False):].count(True) > 0, 30, "MAVSDK to see it come back")
         assert param.get_param_int("LOOP_RATE_HZ") == 40
+        v.expect("Rebooted; loop at 40 Hz", timeout=10)  # the console of auvemu run says so too
     finally:
         if sdk is not None:
             sdk.destroy()
         out = v.stop()
-    assert "Rebooting" in out and "Rebooted; loop at 40 Hz" in out  # the console of auvemu run says so too
+    assert "Rebooting" in out and "Rebooted; loop at 40 Hz" in out, out[-3000:]
 
 
 def test_mavproxy_ftp_gets_and_crcs_the_parameter_file_and_a_log_file(tmp_path):
