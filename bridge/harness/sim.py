@@ -38,7 +38,7 @@ from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
 from bridge.files.config import HEALTH_NAMES, SimConfig, check_events, check_reach
 from bridge.bus.canbus import BusSpec, BusSpecError, FrameLog, open_bus, private_channel
-from bridge.dronecan.port import LINE_RATE_FRAMES_PER_S, CanPort
+from bridge.dronecan.port import AUTOPILOT_PRIORITY, LINE_RATE_FRAMES_PER_S, CanPort
 from bridge.bus.memory import MemoryBus
 from bridge.bus.nodes import EscNode, NavNode, Normals, ServoNode
 from bridge.bus.services import board_services
@@ -116,6 +116,18 @@ class PlantBoard:
         # plant stops there; on_diverged, if set, hears it once (a mission run stops)
         self.diverged: dict | None = None
         self.on_diverged = None
+
+    def carry_over(self, old: "PlantBoard") -> None:
+        """Take the physical vehicle over from `old` (an autopilot reboot: the vehicle, the water and
+        the nodes' faults stay as they were; the actuators hold where they are until commanded)."""
+        self.state, self.env, self.rudder_stuck_rad = old.state, old.env, old.rudder_stuck_rad
+        self.diverged = old.diverged
+        self.servo.command_rad, self.esc.command_radps = old.servo.command_rad, old.esc.command_radps
+        for new, was in ((self.servo, old.servo), (self.esc, old.esc), (self.nav, old.nav)):
+            for fault in ("silent", "data_silent", "status_silent", "health"):
+                setattr(new, fault, getattr(was, fault))
+        for fault in ("frozen", "heading_offset_deg", "nan"):
+            setattr(self.nav, fault, getattr(old.nav, fault))
 
     def tasks(self) -> tuple[list[Task], list[Task]]:
         """(before the firmware, after the firmware)"""
@@ -245,8 +257,10 @@ class Simulation:
 
     def __init__(
         self, cfg: SimConfig, *, clock: Clock | None = None, record: bool = True, can_log: str | None = None,
-        bus: BusSpec | None = None,
+        bus: BusSpec | None = None, boot_s: float = 0.0,
     ) -> None:
+        """`boot_s`: the firmware starts that long after the plant (a reboot: the vehicle is in the
+        water meanwhile); its tasks do nothing until then, and its uptime counts from then."""
         check_reach(cfg)  # ConfigError: a waypoint thousands of km from home
         self.cfg = cfg
         self.params = Params(values=cfg.params)
@@ -265,6 +279,7 @@ class Simulation:
             self.layers = ("core",)
             self.can_channel = None
         else:
+            self.bus_spec.check_in_process()
             if self.bus_spec.interface == "loopback":
                 self.can_channel = private_channel(self.bus_spec.channel or "auvemu", "loopback")
                 ch_name = self.can_channel.name
@@ -283,7 +298,7 @@ class Simulation:
                     b.shutdown()
                 raise
             fw_port = CanPort(buses[0], ap_id, FIRMWARE_RX, log=self.frame_log, channel=ch_name,
-                              services=FIRMWARE_SERVICES)
+                              services=FIRMWARE_SERVICES, priorities=AUTOPILOT_PRIORITY)
             board_port = CanPort(buses[1], None, BOARD_RX, channel=ch_name, services=BOARD_SERVICES,
                                  local_ids={int(self.params[k]) for k in BOARD_NODE_PARAMS})
             # each side listens to its peers only: the firmware to its three nodes, the board to the autopilot
@@ -307,7 +322,11 @@ class Simulation:
         self.recorder = Recorder(enabled=record)
         self._events = list(cfg.events)
         before, after = self.board.tasks()
-        tasks = [Task("events", self.rate_hz, self._run_events), *before, *self.firmware.tasks(),
+        firmware = self.firmware.tasks()
+        if boot_s > 0:
+            self.firmware.boot_s = boot_s
+            firmware = [Task(t.name, t.rate_hz, _from(boot_s, t.run), t.budget_s) for t in firmware]
+        tasks = [Task("events", self.rate_hz, self._run_events), *before, *firmware,
                  Task("log", self.rate_hz, self._log), *after]
         self.scheduler = Scheduler(self.rate_hz, tasks, clock or LockstepClock())
 
@@ -381,6 +400,14 @@ class Simulation:
     @property
     def now_s(self) -> float:
         return self.scheduler.now_s
+
+
+def _from(start_s: float, run: Callable[[float], None]) -> Callable[[float], None]:
+    """`run`, doing nothing before `start_s`."""
+    def task(now_s: float) -> None:
+        if now_s >= start_s - 1e-9:
+            run(now_s)
+    return task
 
 
 def design_check(rate_hz: int):
