@@ -16,10 +16,16 @@ For a heading leg with step Δ = ψd − ψ(0) and error e = ψ − ψd (angles 
                             real rudder: δ_s is the servo's position, not the command)
     estimate heading error  RMS over the leg of the firmware's estimated heading against the true
                             heading, in degrees (how well the navigation filter knows ψ)
+    estimate yaw-rate error RMS over the leg of the estimated yaw rate against the true one, in °/s
+    yaw rate within 3σ      the share (0..1) of the leg's samples whose estimated yaw rate is
+                            within 3σ of the true one, σ the gyro's white noise (1σ) as the
+                            mission configures it (sensors.nav.yaw_rate_noise_dps): an estimate
+                            that trusts its gyro stays there ≥ 99.7 % of the time; None for a
+                            gyro without noise (no σ to measure against)
 
 ψ is the plant's true heading; δ is the rudder the controller commands (identical to the rudder
 angle with an ideal actuator). For a leg without a step (Δ = 0) the relative metrics are None;
-the last three are None when the log does not hold what they need.
+the last five are None when the log does not hold what they need.
 """
 
 from __future__ import annotations
@@ -30,12 +36,14 @@ import numpy as np
 
 SSE_WINDOW_S = 10.0
 HF_CUTOFF_HZ = 1.0
+YAW_RATE_SIGMAS = 3.0  # estimate_yaw_rate_within_3sigma: the band, in the gyro's white-noise σ
 
 
 LEG_KEYS = (
     "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct",
     "steady_state_error_deg", "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
+    "estimate_yaw_rate_error_rms_dps", "estimate_yaw_rate_within_3sigma",
 )
 
 
@@ -92,9 +100,13 @@ def leg_metrics(
     servo_deg: np.ndarray | None = None,
     estimate_deg: np.ndarray | None = None,
     servo_before_deg: float | None = None,
+    est_yaw_rate_dps: np.ndarray | None = None,
+    yaw_rate_dps: np.ndarray | None = None,
+    yaw_rate_noise_dps: float | None = None,
 ) -> dict:
-    """Metrics of one heading leg; t, heading, rudder (commanded), servo (its position) and the
-    estimated heading are the leg's samples."""
+    """Metrics of one heading leg; t, heading, rudder (commanded), servo (its position), the
+    estimated heading and the estimated and true yaw rates are the leg's samples;
+    yaw_rate_noise_dps the gyro's white noise (1σ)."""
     e = _wrap_deg(heading_deg - setpoint_deg)
     step = float(_wrap_deg(setpoint_deg - heading_deg[0]))
     start_rudder = rudder_deg[0] if rudder_before_deg is None else rudder_before_deg
@@ -114,6 +126,8 @@ def leg_metrics(
         "heading_error_rms_deg": float(np.sqrt(np.mean(e[window] ** 2))),
         "rudder_rate_rms_dps": None,
         "estimate_heading_error_rms_deg": None,
+        "estimate_yaw_rate_error_rms_dps": None,
+        "estimate_yaw_rate_within_3sigma": None,
     }
     if servo_deg is not None and len(servo_deg):
         start_servo = servo_deg[0] if servo_before_deg is None else servo_before_deg
@@ -122,6 +136,12 @@ def leg_metrics(
     if estimate_deg is not None and len(estimate_deg) and np.all(np.isfinite(estimate_deg)):
         est_err = _wrap_deg(estimate_deg - heading_deg)
         out["estimate_heading_error_rms_deg"] = float(np.sqrt(np.mean(est_err ** 2)))
+    if (est_yaw_rate_dps is not None and yaw_rate_dps is not None and len(est_yaw_rate_dps)
+            and np.all(np.isfinite(est_yaw_rate_dps))):
+        rate_err = np.abs(np.asarray(est_yaw_rate_dps) - np.asarray(yaw_rate_dps))
+        out["estimate_yaw_rate_error_rms_dps"] = float(np.sqrt(np.mean(rate_err ** 2)))
+        if yaw_rate_noise_dps:
+            out["estimate_yaw_rate_within_3sigma"] = float(np.mean(rate_err <= YAW_RATE_SIGMAS * yaw_rate_noise_dps))
     if abs(step) > 1e-9:
         out["settling_time_2pct_s"] = settling_time(t, e, 0.02 * abs(step))
         out["settling_time_5pct_s"] = settling_time(t, e, 0.05 * abs(step))
@@ -139,8 +159,9 @@ ON_LINE_M = 1.0  # a vehicle is "on the line" once it has come this close to it 
 ON_LINE_COURSE_DEG = 10.0  # ... with its course over ground within this of the line's direction
 
 
-def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
-    """Heading-leg metrics from a run's log columns, for the mission's HeadingLeg items."""
+def mission_legs(cols: dict, rate_hz: float, items, yaw_rate_noise_dps: float | None = None) -> list[dict]:
+    """Heading-leg metrics from a run's log columns, for the mission's HeadingLeg items;
+    yaw_rate_noise_dps: the gyro's white noise (1σ), as the mission configures it."""
     from autopilot.mission import HeadingLeg
 
     item = cols["item"]
@@ -157,6 +178,8 @@ def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
             cols["rudder_cmd_deg"][idx], rate_hz, before,
             servo_deg=cols["rudder_deg"][idx], estimate_deg=cols["est_heading_deg"][idx],
             servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None,
+            est_yaw_rate_dps=cols["est_yaw_rate_dps"][idx], yaw_rate_dps=cols["yaw_rate_dps"][idx],
+            yaw_rate_noise_dps=yaw_rate_noise_dps,
         )
         m["item"] = i
         m["hold_s"] = leg.hold_s

@@ -44,7 +44,7 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
     """The agreed report of a run (auvemu mission --json), and the full per-leg metrics."""
     sched = sim.scheduler
     cols = sim.recorder.columns()
-    legs = mission_legs(cols, sim.rate_hz, cfg.mission.items)
+    legs = mission_legs(cols, sim.rate_hz, cfg.mission.items, cfg.nav_noise.yaw_rate_noise_dps)
     waypoints = waypoint_metrics(cols, sim.firmware.mission_executor, sim.frame)
     status = mission_status(cols, sim.rate_hz, sim.firmware.mission_executor, legs, waypoints)
     divergence = sim.board.diverged

@@ -63,3 +63,27 @@ def test_hf_power_share():
     mix = np.sin(2 * math.pi * 0.2 * T) + np.sin(2 * math.pi * 3 * T)
     assert hf_power_share(mix, RATE) == pytest.approx(0.5, abs=1e-6)
     assert hf_power_share(np.full(100, 2.0), RATE) == 0.0
+
+
+def test_the_yaw_rate_estimates_error_and_its_share_within_three_gyro_sigmas():
+    """An estimate off the truth by an error spread evenly over [−0.5, 0.5] °/s: its RMS is
+    0.5/√3 = 0.2887 °/s, and with a gyro of σ = 0.1 °/s the band 3σ = 0.3 °/s holds 60 % of the
+    samples (the band's edge included). A gyro without noise has no σ: the share is None."""
+    truth = 4.0 * np.sin(0.3 * T)
+    err = np.linspace(-0.5, 0.5, len(T))
+    np.random.default_rng(1).shuffle(err)  # the share does not depend on when the error comes
+    zeros = np.zeros_like(T)
+    m = leg_metrics(T, zeros, 2.0, zeros, RATE, est_yaw_rate_dps=truth + err, yaw_rate_dps=truth,
+                    yaw_rate_noise_dps=0.1)
+    assert m["estimate_yaw_rate_error_rms_dps"] == pytest.approx(0.5 / math.sqrt(3), rel=1e-3)
+    assert m["estimate_yaw_rate_within_3sigma"] == pytest.approx(0.6, abs=2 / len(T))
+    exact = leg_metrics(T[:3], zeros[:3], 2.0, zeros[:3], RATE, est_yaw_rate_dps=np.array([0.3, -0.3, 0.31]),
+                        yaw_rate_dps=np.zeros(3), yaw_rate_noise_dps=0.1)
+    assert exact["estimate_yaw_rate_within_3sigma"] == pytest.approx(2 / 3)  # |e| = 3σ is within
+    ideal = leg_metrics(T, zeros, 2.0, zeros, RATE, est_yaw_rate_dps=truth, yaw_rate_dps=truth, yaw_rate_noise_dps=0.0)
+    assert ideal["estimate_yaw_rate_error_rms_dps"] == 0.0 and ideal["estimate_yaw_rate_within_3sigma"] is None
+    before = leg_metrics(T, zeros, 2.0, zeros, RATE, est_yaw_rate_dps=np.where(T < 1, np.nan, truth),
+                         yaw_rate_dps=truth, yaw_rate_noise_dps=0.1)  # no estimate yet: as the heading's
+    assert before["estimate_yaw_rate_error_rms_dps"] is None and before["estimate_yaw_rate_within_3sigma"] is None
+    bare = leg_metrics(T, zeros, 2.0, zeros, RATE)
+    assert bare["estimate_yaw_rate_error_rms_dps"] is None and bare["estimate_yaw_rate_within_3sigma"] is None

@@ -56,6 +56,10 @@ def test_realistic_sensors_leave_the_rudder_chattering_free(realistic_step):
     assert noisy["heading_error_rms_deg"] <= 0.1  # the sensor itself: 0.3° (1σ)
     assert noisy["estimate_heading_error_rms_deg"] <= 0.1
     assert ideal["estimate_heading_error_rms_deg"] <= 0.001  # an ideal sensor: the filter follows it
+    # the yaw-rate estimate against a gyro of 0.1 °/s (1σ), measured at seed 1: RMS 0.029 °/s, every
+    # sample within 3σ; with the ideal gyro RMS 0.0006 °/s, and no σ to be within
+    assert noisy["estimate_yaw_rate_error_rms_dps"] <= 0.05 and noisy["estimate_yaw_rate_within_3sigma"] >= 0.99
+    assert ideal["estimate_yaw_rate_error_rms_dps"] <= 0.002 and ideal["estimate_yaw_rate_within_3sigma"] is None
 
 
 def test_without_the_filter_the_noise_reaches_the_rudder():

@@ -17,6 +17,7 @@ LEG_KEYS = {
     "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct", "steady_state_error_deg",
     "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
+    "estimate_yaw_rate_error_rms_dps", "estimate_yaw_rate_within_3sigma",
     "hold_s", "elapsed_s", "cut_short",  # what the run did with the leg (tests/harness/test_report_status.py)
 }
 REPORT_KEYS = {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
