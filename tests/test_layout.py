@@ -122,8 +122,9 @@ def test_no_module_in_files_imports_config_but_config_itself():
     """The 0.1 cycle config <-> missionfile is broken: no module that config.py builds on (the
     mission formats, text, yamlio, ... and what they import) imports config. The modules of
     files/ that build on config in turn, fleet.py (fleet files are configurations, layered),
-    campaign.py (a campaign names a mission and varies its keys) and schema.py (the JSON Schema of
-    config's tables), are above it: config never imports them, directly or not."""
+    campaign.py (a campaign names a mission and varies its keys) with criteria.py (its require:
+    lines, whose errors are config's) and schema.py (the JSON Schema of config's tables), are above
+    it: config never imports them, directly or not."""
     deps = files_imports()
     below, todo = set(), ["config"]
     while todo:
@@ -134,7 +135,7 @@ def test_no_module_in_files_imports_config_but_config_itself():
     assert {"mission", "text", "yamlio"} <= below  # what the rule was written for is among those checked
     assert "config" not in below  # no cycle through config
     importers = {m for m, d in deps.items() if "config" in d and m != "config"}
-    assert importers <= {"fleet", "schema", "campaign"}
+    assert importers <= {"fleet", "schema", "campaign", "criteria"}
     assert not importers & below
 
 

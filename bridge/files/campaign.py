@@ -13,9 +13,12 @@ case before anything runs; the engine is `bridge.tools.campaign`.
     samples: 200                            # draws of the random distributions (uniform, normal,
     seed: 1                                 #   scale, choice), the same draws at every grid point
     sampling: random                        # or latin_hypercube
-    require:
+    variants:                               # each case flown again with these keys changed (its twin)
+      ideal: {sensors.nav.heading_noise_deg: 0, sensors.nav.yaw_rate_noise_dps: 0}
+    require:                                # bridge/files/criteria.py
       - settling_time_2pct_s <= 16          # every leg of every run
       - p95(rudder_total_variation_deg) <= 9   # over the campaign
+      - p95(rudder_total_variation_deg / ideal.rudder_total_variation_deg) <= 1.5   # paired with the twin
 
 A case is the base mission with its overrides: `Campaign.case_mapping` gives it as one stand-alone
 mission mapping (`config.standalone`: every key explicit, no vehicle file), which is what a worker
@@ -23,6 +26,11 @@ runs and what a worst case is written as. Its id is a hash of that mission's can
 overrides, and of the base mission file's content. The draws derive from the seed alone (case s of a
 random campaign draws the same values whatever `samples` is, so raising it extends a campaign), so
 any number of workers, here or on a cluster, runs the same cases.
+
+A variant's twin of a case is that case (the same draws, its noise seed too: common random
+numbers) with the variant's keys applied last; its id hashes the case's overrides and the
+variant's, so that its row is resumed as any run is. Variants are not part of the campaign's
+identity: adding one to a campaign runs only the twins.
 
 Every problem is one ConfigError line naming the file, the key path, the value and what is allowed.
 A value a distribution can draw outside its key's range is refused here; a combination that fails
@@ -48,6 +56,7 @@ from autopilot.mission import HeadingLeg, Waypoint
 from autopilot.params import BY_YAML, ParamDef
 from bridge.files import config
 from bridge.files.config import ITEM_SCHEMAS, EVENT_SCHEMAS, SCHEMA, ConfigError, Leaf, _show, _unknown
+from bridge.files.criteria import VARIANT_NAME, Criterion, parse_criteria
 from bridge.files.shipped import relative_or_shipped
 from bridge.files.text import show_key
 
@@ -59,7 +68,7 @@ MAX_CASES = 1_000_000
 class Special:
     """An entry of CAMPAIGN_SCHEMA that is not a single Leaf: its shape and meaning."""
 
-    shape: str  # "mission", "paths", "distributions", "criteria"
+    shape: str  # "mission", "paths", "distributions", "variants", "criteria"
     doc: str
     required: bool = False
 
@@ -84,10 +93,17 @@ CAMPAIGN_SCHEMA: dict = {
     "timeout_s": Leaf("float", 600.0, 1.0, 7 * 86400.0, "s",
                       doc="wall-clock time one run may take; past it the run is stopped and recorded as timed out"),
     "worst": Leaf("int", 3, 0, 1000, doc="the worst cases of each criterion written as stand-alone missions"),
+    "variants": Special("variants", "named variants (ideal, nominal, ...), each a mapping of mission keys by their "
+                                    "path with the value it gives them: every case is flown again as each variant, "
+                                    "with the same draws, and a criterion reads the twin's metrics as "
+                                    "VARIANT.METRIC"),
     "require": Special("criteria", "pass/fail criteria, each 'METRIC OP NUMBER' (every leg or waypoint of "
                                    "every run) or 'AGG(METRIC) OP NUMBER' over the campaign; METRIC may be "
-                                   "abs(METRIC) and may name one leg or waypoint (leg2.overshoot_pct); OP one of "
-                                   "<=, <, >=, >; AGG pNN (a percentile), mean, median, min or max"),
+                                   "abs(METRIC), a difference or a ratio of two metrics of the same leg (a - b, "
+                                   "a / b), a variant's metric (ideal.METRIC), and may name one leg or waypoint "
+                                   "(leg2.overshoot_pct); OP one of <=, <, >=, >; AGG pNN (a percentile), mean, "
+                                   "median, min or max; 'MISSION: CRITERION' (or {MISSION: CRITERION}) judges "
+                                   "one base mission's runs"),
 }
 
 _NUMBER = Leaf("float", None, doc="")
@@ -106,41 +122,7 @@ DISTRIBUTIONS: dict = {
 }
 RANDOM_KINDS = ("uniform", "normal", "scale", "choice")
 
-_CRITERION = re.compile(
-    r"^\s*(?:(?P<agg>p\d+(?:\.\d+)?|mean|median|min|max)\s*\(\s*)?(?P<abs>abs\s*\(\s*)?"
-    r"(?P<metric>(?:(?:leg|wp)\d+\.)?[A-Za-z_][A-Za-z0-9_]*)\s*(?(abs)\)\s*)(?(agg)\)\s*)"
-    r"(?P<op><=|>=|<|>)\s*(?P<value>[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
 _ITEM_PATH = re.compile(r"^(items|events)\[(\d+)\]\.(.+)$")
-
-
-@dataclass(frozen=True)
-class Criterion:
-    text: str
-    metric: str  # the metric's name (settling_time_2pct_s)
-    scope: str | None  # "leg2", "wp1", or None: every leg (or waypoint)
-    family: str  # "leg" or "wp"
-    op: str
-    threshold: float
-    absolute: bool = False
-    aggregate: str | None = None  # None: every run; "p95", "mean", "median", "min", "max"
-
-    @property
-    def per_run(self) -> bool:
-        return self.aggregate is None
-
-    @property
-    def quantile(self) -> float | None:
-        if self.aggregate and self.aggregate.startswith("p"):
-            return float(self.aggregate[1:]) / 100.0
-        return {"median": 0.5}.get(self.aggregate or "")
-
-    def holds(self, x: float) -> bool:
-        t = self.threshold
-        return {"<=": x <= t, "<": x < t, ">=": x >= t, ">": x > t}[self.op]
-
-    @property
-    def worse_is_higher(self) -> bool:
-        return self.op in ("<=", "<")
 
 
 class _ParamLeaf:
@@ -209,11 +191,21 @@ class Base:
 
 
 @dataclass(frozen=True)
+class Variant:
+    """One entry of `variants:`: its name and the key paths it sets, on top of every case."""
+
+    name: str
+    overrides: dict
+
+
+@dataclass(frozen=True)
 class Case:
     index: int
     case_id: str
     mission: str  # the base mission's name
     inputs: dict  # {path: value} of every varied key, as a file gives it
+    variant: str | None = None  # a twin: the variant it is flown as
+    variant_of: str | None = None  # a twin: its case's id
 
 
 @dataclass
@@ -231,6 +223,7 @@ class Campaign:
     worst: int
     criteria: list[Criterion]
     spec: dict = field(repr=False)  # the file's content, validated (kept with the results)
+    variants: list[Variant] = field(default_factory=list)
     _draws: list | None = field(default=None, repr=False)
 
     @property
@@ -283,11 +276,28 @@ class Campaign:
                     yield Case(index, case_id(base, ordered), base.name, ordered)
                     index += 1
 
+    def runs(self) -> Iterator[Case]:
+        """What runs: every case, each followed by its twin as each variant."""
+        variants = {v.name: v for v in self.variants}
+        bases = {b.name: b for b in self.bases}
+        for case in self.cases():
+            yield case
+            for v in variants.values():
+                yield Case(case.index, case_id(bases[case.mission], case.inputs, v.overrides), case.mission,
+                           case.inputs, v.name, case.case_id)
+
+    @property
+    def run_count(self) -> int:
+        return self.size * (1 + len(self.variants))
+
     def case_mapping(self, case: Case) -> dict:
-        """The case as one stand-alone mission mapping (what the worker runs, and `auvemu mission`
-        on it as YAML runs the same)."""
+        """The case (or a twin) as one stand-alone mission mapping (what the worker runs, and
+        `auvemu mission` on it as YAML runs the same)."""
         base = next(b for b in self.bases if b.name == case.mission)
-        return apply_overrides(base.mapping, case.inputs)
+        mapping = apply_overrides(base.mapping, case.inputs)
+        if case.variant is not None:
+            mapping = apply_overrides(mapping, next(v for v in self.variants if v.name == case.variant).overrides)
+        return mapping
 
     def _all_draws(self) -> list[dict] | None:
         if self._draws is None and self.random_axes:
@@ -296,8 +306,12 @@ class Campaign:
         return self._draws
 
 
-def case_id(base: Base, inputs: Mapping[str, Any]) -> str:
-    return _digest({"base": base.digest, "overrides": inputs})[:16]
+def case_id(base: Base, inputs: Mapping[str, Any], variant: Mapping[str, Any] | None = None) -> str:
+    """A case's id, or with a variant's overrides its twin's."""
+    doc = {"base": base.digest, "overrides": inputs}
+    if variant is not None:
+        doc["variant"] = variant
+    return _digest(doc)[:16]
 
 
 def _digest(doc: Any) -> str:
@@ -348,12 +362,13 @@ def check(data: dict, source: str, base_dir: Path, metrics: Mapping[str, Sequenc
     name = values["name"] or (Path(source).stem if source.endswith((".yaml", ".yml")) else "campaign")
     bases = _check_bases(data["mission"], source, base_dir, fixed, name)
     axes = _check_vary(data.get("vary", {}), source, bases, fixed)
+    variants = _check_variants(data.get("variants", {}), source, bases)
     c = Campaign(source=source, name=name, description=values["description"], bases=bases, set=fixed, axes=axes,
                  samples=values["samples"], seed=values["seed"], sampling=values["sampling"],
                  timeout_s=values["timeout_s"], worst=values["worst"],
-                 criteria=parse_criteria(data.get("require", []), source, metrics, max(b.legs for b in bases),
-                                         max(b.waypoints for b in bases)),
-                 spec={k: v for k, v in data.items() if k != "mission"})
+                 criteria=parse_criteria(data.get("require", []), source, metrics,
+                                         {b.name: (b.legs, b.waypoints) for b in bases}, [v.name for v in variants]),
+                 spec={k: v for k, v in data.items() if k != "mission"}, variants=variants)
     where = "--samples" if samples is not None else f"{source}: samples"
     if c.random_axes and c.samples is None:
         raise ConfigError(f"{source}: samples: missing; vary draws {c.random_axes[0].path} at random "
@@ -430,6 +445,36 @@ def _base(layers: list, content: bytes, source: str, where: str, fixed: dict, na
     waypoints = sum(isinstance(i, Waypoint) for i in cfg.mission.items)
     digest = _digest({"mission": mapping, "file": hashlib.sha256(content).hexdigest()})
     return Base(mapping["name"], mapping, source, digest, legs, waypoints, dict(cfg.params))
+
+
+def _check_variants(data: Any, source: str, bases: list[Base]) -> list[Variant]:
+    """`variants:`: names, each with the key paths it sets; every base mission with each variant's
+    keys must be a valid mission, and no two variants may fly the same twin."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: variants: {_show(data)} is not allowed; expected a mapping of variant names to "
+                          "the mission keys each one sets, e.g. {ideal: {sensors.nav.heading_noise_deg: 0}}")
+    out: list[Variant] = []
+    for name, body in data.items():
+        where = f"variants.{show_key(name)}"
+        if not isinstance(name, str) or not VARIANT_NAME.match(name):
+            raise ConfigError(f"{source}: {where}: not a variant's name; expected a name of letters, digits and _ "
+                              "that does not begin with a digit and is not legN or wpN (ideal, nominal)")
+        if not isinstance(body, dict) or not body:
+            raise ConfigError(f"{source}: {where}: {_show(body)} is not allowed; expected a mapping of one or more "
+                              "mission key paths to the values the variant gives them")
+        overrides = _check_paths(body, source, where)
+        for b in bases:
+            for path in overrides:
+                leaf_of(path, source, where, b.mapping)
+            try:
+                config.assemble([config.check_layer(apply_overrides(b.mapping, overrides), f"{source}: {where}")])
+            except ConfigError as e:
+                raise ConfigError(f"{e} (mission {b.name!r} as the variant {name})") from None
+        same = next((v.name for v in out if v.overrides == overrides), None)
+        if same is not None:
+            raise ConfigError(f"{source}: {where}: sets what variants.{same} sets; expected each variant to differ")
+        out.append(Variant(name, overrides))
+    return out
 
 
 # ---- key paths ----------------------------------------------------------------------------------
@@ -749,56 +794,3 @@ def _inverse_of(kind: str, spec: Any, u: float, integer: bool = False) -> Any:
         return x
     # choice
     return spec[min(len(spec) - 1, math.floor(u * len(spec)))]
-
-
-# ---- require ------------------------------------------------------------------------------------
-
-
-def parse_criteria(data: Any, source: str, metrics: Mapping[str, Sequence[str]], legs: int,
-                   waypoints: int) -> list[Criterion]:
-    """`require:` as Criterion objects; `legs` and `waypoints`: the most any base mission has."""
-    if not isinstance(data, list):
-        raise ConfigError(f"{source}: require: {_show(data)} is not allowed; expected a list of criteria such as "
-                          "'settling_time_2pct_s <= 14' or 'p95(rudder_total_variation_deg) <= 9'")
-    out = []
-    known = [(fam, k) for fam, keys in metrics.items() for k in keys]
-    for i, text in enumerate(data):
-        where = f"require[{i}]"
-        if not isinstance(text, str):
-            raise ConfigError(f"{source}: {where}: {_show(text)} is not allowed; expected a criterion as text, "
-                              "e.g. 'settling_time_2pct_s <= 14'")
-        m = _CRITERION.match(text)
-        if not m:
-            raise ConfigError(f"{source}: {where}: {_show(text)} is not a criterion; expected 'METRIC OP NUMBER' or "
-                              "'AGG(METRIC) OP NUMBER' with OP one of <=, <, >=, > and AGG pNN, mean, median, min or "
-                              "max, e.g. 'p95(rudder_total_variation_deg) <= 9'")
-        full = m.group("metric")
-        scope, _, name = full.rpartition(".")
-        families = [fam for fam, k in known if k == name]
-        if not families:
-            import difflib
-
-            near = difflib.get_close_matches(name, [k for _, k in known], n=1)
-            hint = f" (did you mean '{near[0]}'?)" if near else ""
-            raise ConfigError(f"{source}: {where}: {_show(text)}: unknown metric {name!r}{hint}; allowed: "
-                              + ", ".join(k for _, k in known))
-        family = families[0]
-        what = "heading legs" if family == "leg" else "waypoints"
-        count = legs if family == "leg" else waypoints
-        if scope:
-            sfam, n = re.match(r"(leg|wp)(\d+)", scope).groups()
-            if sfam != family:
-                raise ConfigError(f"{source}: {where}: {_show(text)}: {name} is a metric of {what}; expected "
-                                  f"{family}N.{name}")
-            if not 1 <= int(n) <= count:
-                raise ConfigError(f"{source}: {where}: {_show(text)}: {scope}: the missions have {count} {what}; "
-                                  f"expected {family}1 to {family}{count}")
-        if not count:
-            raise ConfigError(f"{source}: {where}: {_show(text)}: {name} is a metric of {what}, and the missions have "
-                              f"none")
-        agg = m.group("agg")
-        if agg and agg.startswith("p") and not 0.0 <= float(agg[1:]) <= 100.0:
-            raise ConfigError(f"{source}: {where}: {_show(text)}: {agg}: expected a percentile p0 to p100")
-        out.append(Criterion(text.strip(), name, scope or None, family, m.group("op"), float(m.group("value")),
-                             bool(m.group("abs")), agg))
-    return out

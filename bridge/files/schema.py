@@ -319,6 +319,7 @@ def _campaign() -> dict:
     structured keys (mission, set, vary, require) by their shapes, each distribution of
     DISTRIBUTIONS by its own."""
     from bridge.files.campaign import CAMPAIGN_SCHEMA, DISTRIBUTIONS, Special
+    from bridge.files.criteria import VARIANT_NAME
 
     layer = _layer()
     mission_obj = {k: v for k, v in layer.items() if k != "$defs"}
@@ -354,8 +355,17 @@ def _campaign() -> dict:
             props[key] = {"type": "object", "description": spec.doc}
         elif spec.shape == "distributions":
             props[key] = {"type": "object", "description": spec.doc, "additionalProperties": distribution}
+        elif spec.shape == "variants":
+            props[key] = {"type": "object", "description": spec.doc, "additionalProperties": False,
+                          "patternProperties": {VARIANT_NAME.pattern: {
+                              "type": "object", "minProperties": 1,
+                              "description": "mission keys by their path, each with the value this variant gives it"}}}
         else:  # criteria
-            props[key] = {"type": "array", "description": spec.doc, "items": {"type": "string"}}
+            one_mission = {"type": "object", "minProperties": 1, "maxProperties": 1,
+                           "additionalProperties": {"type": "string"},
+                           "description": "one base mission's criterion: {MISSION: CRITERION}"}
+            props[key] = {"type": "array", "description": spec.doc,
+                          "items": {"oneOf": [{"type": "string"}, one_mission]}}
     return {"type": "object", "properties": props, "additionalProperties": False,
             "required": [k for k, v in CAMPAIGN_SCHEMA.items() if isinstance(v, Special) and v.required],
             "$defs": layer["$defs"]}
@@ -369,8 +379,12 @@ register(Kind(
     limits=COMMON_LIMITS + (
         "set: and vary: keys are mission keys by their path (plant.rudder.limit_deg, items[0].heading.heading_deg): "
         "each must exist in the mission, and every value a distribution can draw must be in that key's range",
-        "require: each criterion's metric must be a metric of a leg or a waypoint, and a leg or waypoint it names "
-        "must exist in the mission",
+        "require: each criterion must follow its grammar (docs/campaigns.md), its metrics must be metrics of a leg "
+        "or a waypoint, a leg or waypoint it names must exist in the mission, a mission it is scoped to must be "
+        "one of the campaign's by its name, a variant it reads must be one of variants:, and a difference must be "
+        "of two metrics of one unit",
+        "variants: each variant's keys are mission keys by their path, each base mission with them must load, and "
+        "no two variants may set the same",
         "samples is required when vary: has a random distribution (uniform, normal, scale, choice), and "
         "sampling: latin_hypercube needs one; the missions times the grid times the samples may not exceed "
         f"{MAX_CASES} cases",

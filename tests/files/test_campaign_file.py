@@ -90,7 +90,8 @@ def error(tmp_yaml, text: str) -> str:
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: [settling_time_3pct_s <= 14]\n",
      "require[0]: 'settling_time_3pct_s <= 14': unknown metric 'settling_time_3pct_s' (did you mean 'settling_time_"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: [settling_time_2pct_s is small]\n",
-     "require[0]: 'settling_time_2pct_s is small' is not a criterion; expected 'METRIC OP NUMBER'"),
+     "require[0]: 'settling_time_2pct_s is small' is not a criterion ('is' is not one of <=, <, >=, >); expected "
+     "'METRIC OP NUMBER'"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: ['p150(overshoot_pct) <= 2']\n",
      "require[0]: 'p150(overshoot_pct) <= 2': p150: expected a percentile p0 to p100"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: ['leg2.overshoot_pct <= 2']\n",
@@ -293,12 +294,12 @@ def test_the_shipped_campaigns_load(name):
 
 def test_criteria_parse():
     (a, b, d) = C.parse_criteria(["abs(leg1.steady_state_error_deg) < 0.01", "p95(rudder_max_deg)>=1e-3",
-                                  "median(abs(overshoot_pct)) <= 2"], "f", METRICS, 1, 0)
+                                  "median(abs(overshoot_pct)) <= 2"], "f", METRICS, {"m": (1, 0)})
     assert (a.metric, a.scope, a.absolute, a.op, a.threshold, a.per_run) == ("steady_state_error_deg", "leg1", True,
                                                                              "<", 0.01, True)
     assert (b.aggregate, b.quantile, b.op, b.threshold, b.worse_is_higher) == ("p95", 0.95, ">=", 1e-3, False)
     assert (d.aggregate, d.quantile, d.absolute) == ("median", 0.5, True)
-    assert a.holds(0.0) and not a.holds(0.01) and not C.parse_criteria(["overshoot_pct <= 1"], "f", METRICS, 1, 0)[
+    assert a.holds(0.0) and not a.holds(0.01) and not C.parse_criteria(["overshoot_pct <= 1"], "f", METRICS, {"m": (1, 0)})[
         0].holds(math.inf)
 
 
@@ -320,3 +321,143 @@ def test_items_and_events_are_varied_by_their_index(tmp_yaml):
         assert math.degrees(cfg.mission.items[0].heading_rad) == pytest.approx(x.inputs["items[0].heading.heading_deg"])
     assert "events[0].yaw_moment_Nm: events[0] of the mission 'jam' is a rudder_stuck_deg, not a yaw_moment_Nm" in \
         error(tmp_yaml, text.replace("events[0].at_s", "events[0].yaw_moment_Nm"))
+
+
+# ---- the criteria's grammar (bridge/files/criteria.py), on a campaign of two missions with a variant ----
+
+TWO = """\
+mission:
+  - {name: step_a, plant: {model: linear}, items: [{heading: {heading_deg: 10, hold_s: 20}}]}
+  - name: step_b
+    plant: {model: linear}
+    items: [{heading: {heading_deg: 20, hold_s: 20}}, {heading: {heading_deg: 0, hold_s: 20}}]
+vary:
+  seed: {uniform: [0, 1000]}
+samples: 2
+variants:
+  ideal: {sensors.nav.heading_noise_deg: 0, sensors.nav.yaw_rate_noise_dps: 0}
+"""
+
+
+def test_each_element_of_the_criteria_grammar_parses(tmp_yaml):
+    from bridge.files.criteria import Abs, Binary, Ref
+
+    text = TWO + """require:
+  - settling_time_5pct_s - settling_time_2pct_s <= 3
+  - settling_time_2pct_s / settling_time_5pct_s < 1.5
+  - p99.5(abs(overshoot_pct - ideal.overshoot_pct)) <= 1
+  - 'step_b: p95(settling_time_2pct_s) <= 27.6'
+  - step_b: p95(settling_time_2pct_s) <= 27.6
+  - p95(rudder_total_variation_deg / ideal.rudder_total_variation_deg) <= 1.5
+  - step_b: ideal.leg2.rudder_max_deg >= -5
+  - estimate_yaw_rate_within_3sigma >= 0.99
+"""
+    diff, ratio, paired_abs, scoped_text, scoped_map, paired, twin_leg, share = load(tmp_yaml, text).criteria
+    assert diff.expr == Binary("-", Ref("settling_time_5pct_s"), Ref("settling_time_2pct_s"))
+    assert (diff.per_run, diff.op, diff.threshold, diff.metric, diff.expression, diff.family) == (
+        True, "<=", 3.0, None, True, "leg")
+    assert ratio.expr == Binary("/", Ref("settling_time_2pct_s"), Ref("settling_time_5pct_s")) and ratio.op == "<"
+    assert paired_abs.expr == Abs(Binary("-", Ref("overshoot_pct"), Ref("overshoot_pct", "ideal")))
+    assert (paired_abs.aggregate, paired_abs.quantile, paired_abs.variants) == ("p99.5", 0.995, ("ideal",))
+    assert scoped_text == scoped_map  # 'MISSION: ...' as text, or the mapping YAML makes of it unquoted
+    assert (scoped_map.mission, scoped_map.text, scoped_map.metric) == (
+        "step_b", "step_b: p95(settling_time_2pct_s) <= 27.6", "settling_time_2pct_s")
+    assert paired.expr == Binary("/", Ref("rudder_total_variation_deg"), Ref("rudder_total_variation_deg", "ideal"))
+    assert twin_leg.expr == Ref("rudder_max_deg", "ideal", "leg2") and twin_leg.threshold == -5.0
+    assert (twin_leg.scope, twin_leg.mission, twin_leg.variants) == ("leg2", "step_b", ("ideal",))
+    assert share.metric == "estimate_yaw_rate_within_3sigma" and share.op == ">="
+
+
+@pytest.mark.parametrize("criterion, expect", [
+    ("settling_time_2pct_s - overshoot_pct <= 3",
+     "a difference of settling_time_2pct_s (s) and overshoot_pct (%) means nothing; a difference needs one unit on "
+     "both sides (a ratio, /, takes any two)"),
+    ("p95(settling_time_2pct_s) - p95(settling_time_5pct_s) <= 2",
+     "'p95(settling_time_2pct_s)': an aggregate goes around the whole left-hand side, as in p95(a - b) <= 3, and not "
+     "within it (a difference or ratio of two aggregates is not a criterion)"),
+    ("abs(max(overshoot_pct)) <= 2", "'max(overshoot_pct)': an aggregate goes around the whole left-hand side"),
+    ("p99.5(overshoot_pct) - ideal.overshoot_pct <= 2",
+     "'p99.5(overshoot_pct)': an aggregate goes around the whole left-hand side, as in p99.5(a - b) <= 3"),
+    ("overshoot_pct - overshoot_pct <= 1",
+     "overshoot_pct - overshoot_pct is always 0; compare two different metrics, or one metric with a variant's"),
+    ("rudder_max_deg / rudder_max_deg <= 1", "rudder_max_deg / rudder_max_deg is always 1"),
+    ("overshoot_pct + rudder_max_deg <= 1", "'overshoot_pct + rudder_max_deg': expected a difference (-) or a ratio (/)"),
+    ("(settling_time_2pct_s - settling_time_5pct_s) / settling_time_2pct_s <= 1",
+     "'settling_time_2pct_s - settling_time_5pct_s': one difference or ratio of two metrics at most"),
+    ("overshoot_pct - 3 <= 1", "'3' is a number where a metric is expected"),
+    ("sqrt(overshoot_pct) <= 1", "unknown function 'sqrt'; expected abs(...), or an aggregate"),
+    ("stepa: overshoot_pct <= 2",
+     "'stepa: overshoot_pct <= 2': unknown mission 'stepa' (did you mean 'step_a'?); the campaign's missions: "
+     "step_a, step_b"),
+    ("p95(rudder_total_variation_deg / idael.rudder_total_variation_deg) <= 1.5",
+     "'idael.rudder_total_variation_deg': unknown variant 'idael' (did you mean 'ideal'?); the campaign's variants: "
+     "ideal"),
+    ("rudder_max_deg / ideal.rudder_max_dge <= 3", "unknown metric 'rudder_max_dge' (did you mean 'rudder_max_deg'?)"),
+    ("step_a: leg2.overshoot_pct <= 2", "leg2: the mission 'step_a' has 1 heading legs; expected leg1 to leg1"),
+    ("leg2.overshoot_pct - rudder_max_deg <= 1", "name the leg or waypoint (leg2.) of every metric or of none"),
+    ("overshoot_pct / reached <= 1", "overshoot_pct is a metric of heading legs and reached of waypoints"),
+    ("a.b.overshoot_pct <= 1", "'a.b.overshoot_pct': expected [VARIANT.][legN.|wpN.]METRIC"),
+    ("overshoot_pct == 2", "'overshoot_pct == 2' is not a criterion ('==' is not one of <=, <, >=, >)"),
+    ("2 >= overshoot_pct", "is not a criterion (the number goes after the comparison, as in 'overshoot_pct <= 2')"),
+    ("overshoot_pct <= 1e999", "is not a criterion (after the comparison '1e999' is not a finite number)"),
+    ("overshoot_pct <= 1 <= 2", "is not a criterion (expected one comparison)"),
+    ("p95(overshoot_pct <= 2", "'p95(overshoot_pct <= 2' is not a criterion; expected 'METRIC OP NUMBER'"),
+    ("mean(overshoot_pct, rudder_max_deg) <= 1", "mean(...) takes one expression"),
+    ({"step_a": "x <= 1", "step_b": "y <= 2"}, "is not allowed; expected a criterion, or one mission's as "
+                                               "{MISSION: CRITERION}"),
+    ({"step_a": 3}, "is not allowed; expected a criterion, or one mission's as {MISSION: CRITERION}"),
+    ("overshoot_pct <= " + "1" * 500, "is not a criterion (longer than 400 characters)"),
+])
+def test_every_bad_criterion_is_one_line(tmp_yaml, criterion, expect):
+    import json
+
+    msg = error(tmp_yaml, TWO + "require: [" + json.dumps(criterion) + "]\n")
+    assert ": require[0]: " in msg and expect in msg, msg
+
+
+def test_a_variant_read_by_a_campaign_without_variants_says_there_are_none(tmp_yaml):
+    msg = error(tmp_yaml, TWO.split("variants:")[0] + "require: ['ideal.overshoot_pct <= 2']\n")
+    assert msg.endswith("require[0]: 'ideal.overshoot_pct <= 2': 'ideal.overshoot_pct': no variant 'ideal'; the "
+                        "campaign declares none (variants: names each one, with the keys it changes)")
+
+
+@pytest.mark.parametrize("variants, expect", [
+    ("[ideal]", "variants: [ideal] is not allowed; expected a mapping of variant names to the mission keys"),
+    ("{leg2: {seed: 1}}", "variants.leg2: not a variant's name; expected a name of letters, digits and _ that does "
+                          "not begin with a digit and is not legN or wpN"),
+    ("{2fast: {seed: 1}}", "variants.2fast: not a variant's name"),
+    ("{ideal: {}}", "variants.ideal: {} is not allowed; expected a mapping of one or more mission key paths"),
+    ("{ideal: {sensors.nav.heading_noise_dge: 0}}",
+     "variants.ideal.sensors.nav.heading_noise_dge: unknown key (did you mean 'heading_noise_deg'?)"),
+    ("{ideal: {plant.rudder.limit_deg: 90}}",
+     "variants.ideal.plant.rudder.limit_deg: 90 is out of range; expected a number in [1, 45] deg"),
+    ('{ideal: {"items[1].heading.heading_deg": 5}}',
+     "variants.ideal.items[1].heading.heading_deg: the mission 'step_a' has 1 items; expected an index below 1"),
+    ("{a: {seed: 1}, b: {seed: 1}}", "variants.b: sets what variants.a sets; expected each variant to differ"),
+    ("{clash: {autopilot.can.servo_node_id: 30}}", "(mission 'step_a' as the variant clash)"),
+])
+def test_every_bad_variant_is_one_line(tmp_yaml, variants, expect):
+    msg = error(tmp_yaml, TWO.split("variants:")[0] + f"variants: {variants}\n")
+    assert expect in msg, msg
+
+
+def test_every_case_is_followed_by_its_twin_as_each_variant(tmp_yaml):
+    """The twin is its case with the variant's keys applied last (a varied key too: its row keeps the
+    case's draw); its id hashes the variant's keys too; variants are not the campaign's identity."""
+    text = TWO.replace("  ideal: {", "  reseeded: {seed: 7}\n  ideal: {")
+    c = load(tmp_yaml, text)
+    cases, runs = list(c.cases()), list(c.runs())
+    assert c.size == len(cases) == 4 and c.run_count == len(runs) == 12
+    assert [(r.index, r.variant) for r in runs[:3]] == [(0, None), (0, "reseeded"), (0, "ideal")]
+    own, reseeded, ideal = runs[:3]
+    assert own == cases[0] and reseeded.inputs == ideal.inputs == own.inputs
+    assert reseeded.variant_of == ideal.variant_of == own.case_id and len({own.case_id, reseeded.case_id,
+                                                                           ideal.case_id}) == 3
+    assert ideal.case_id == C.case_id(c.bases[0], own.inputs, c.variants[1].overrides)
+    m = c.case_mapping(ideal)
+    assert m == C.apply_overrides(c.case_mapping(own), {"sensors.nav.heading_noise_deg": 0.0,
+                                                         "sensors.nav.yaw_rate_noise_dps": 0.0})
+    assert m["sensors"]["nav"]["heading_noise_deg"] == 0.0 and m["seed"] == own.inputs["seed"]  # the same draws
+    assert c.case_mapping(reseeded)["seed"] == 7 and reseeded.inputs["seed"] == own.inputs["seed"]
+    plain = load(tmp_yaml, TWO.split("variants:")[0])
+    assert plain.identity == c.identity and [x.case_id for x in plain.runs()] == [x.case_id for x in cases]

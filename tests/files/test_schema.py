@@ -598,6 +598,7 @@ def loader_and_schema_agree(tmp_path, kind: str, load, text: str, expected: bool
 # ---- campaign files ---------------------------------------------------------------------------
 
 STEP = "{plant: {model: linear}, items: [{heading: {heading_deg: 10, hold_s: 20}}]}"
+NAMED = "{name: a, plant: {model: linear}, items: [{heading: {heading_deg: 10, hold_s: 20}}]}"
 CAMPAIGN_CASES = {  # a campaign file's text -> whether the loader (and so the schema) takes it
     f"mission: {STEP}\n": True,
     f"mission: {STEP}\nvary: {{plant.linear.b2: {{scale: [0.7, 1.3]}}}}\nsamples: 4\n": True,
@@ -617,6 +618,16 @@ CAMPAIGN_CASES = {  # a campaign file's text -> whether the loader (and so the s
     "mission: {plant: {model: boat}}\n": False,
     f"mission: {STEP}\nworst: -1\n": False,
     f"mission: {STEP}\nrequire: settling_time_2pct_s <= 14\n": False,  # a list of criteria, not one
+    # variants, and criteria of one mission or reading a variant's metrics
+    f"mission: {STEP}\nvariants: {{ideal: {{sensors.nav.heading_noise_deg: 0}}}}\n"
+    "require: ['p95(rudder_total_variation_deg / ideal.rudder_total_variation_deg) <= 1.5']\n": True,
+    f"mission: [{NAMED}]\nrequire: [{{a: 'overshoot_pct <= 2'}}, 'a: settling_time_5pct_s - settling_time_2pct_s <= 3']\n":
+        True,
+    f"mission: {STEP}\nvariants: {{leg2: {{seed: 1}}}}\n": False,  # a name that reads as a leg
+    f"mission: {STEP}\nvariants: {{ideal: {{}}}}\n": False,  # a variant that changes nothing
+    f"mission: {STEP}\nvariants: [ideal]\n": False,
+    f"mission: [{NAMED}]\nrequire: [{{a: 2}}]\n": False,  # a mission's criterion is text
+    f"mission: [{NAMED}]\nrequire: [{{a: 'overshoot_pct <= 2', b: 'overshoot_pct <= 3'}}]\n": False,
 }
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import MISSIONS, ROOT
+from conftest import IDEAL_NAV, MISSIONS, ROOT
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -66,17 +66,23 @@ def engine():
         yield e
 
 
+def run_in_process(d: Path, name: str, text: str, engine, out: str = "ref.parquet"):
+    """A campaign file written to d and every run of it (cases and twins) run here on `engine`:
+    (the file, its stats, its rows by case id)."""
+    f = d / f"{name}.yaml"
+    f.write_text(text)
+    camp = C.load(f, metric_names())
+    store = ResultStore.for_campaign(d / out, camp)
+    stats = E.run(camp, list(camp.runs()), store, engine)
+    rows = store.read()
+    store.close()
+    return f, stats, rows
+
+
 @pytest.fixture(scope="module")
 def small(tmp_path_factory, engine):
     """The small campaign run in-process on 2 local workers: (campaign file, its rows)."""
-    d = tmp_path_factory.mktemp("small")
-    f = d / "small.yaml"
-    f.write_text(SMALL)
-    camp = C.load(f, metric_names())
-    store = ResultStore.for_campaign(d / "ref.parquet", camp)
-    stats = E.run(camp, list(camp.cases()), store, engine)
-    rows = store.read()
-    store.close()
+    f, stats, rows = run_in_process(tmp_path_factory.mktemp("small"), "small", SMALL, engine)
     assert stats.ran == 6 and len(rows) == 6
     return f, rows
 
@@ -304,7 +310,7 @@ def test_the_report_of_a_results_directory_summarises_and_plots_it_again(small, 
                      "sensitivity-settling_time_5pct_s.png"]
     assert all(Path(p).stat().st_size > 10_000 for p in b["plots"])
     text = (tmp_path / "rows.csv").read_text().splitlines()
-    assert len(text) == 7 and text[0].startswith("case_id,index,mission,autopilot.controller,plant.linear.b2,seed,")
+    assert len(text) == 7 and text[0].startswith("case_id,index,mission,variant,variant_of,autopilot.controller,plant.linear.b2,seed,")
     import pyarrow.parquet as pq
 
     assert pq.read_table(out).num_rows == 6  # pandas, polars, DuckDB and pyarrow read the directory as one table
@@ -451,3 +457,117 @@ def test_auvemu_campaign_draws_its_bar_on_a_terminal(tmp_path):
     assert rc == 0 and "100%|" not in shown and "campaign small: 2 runs (2 ok)" in shown, shown
 
 
+
+
+# ---- a campaign of two missions with a paired variant (docs/campaigns.md "Variants") ----
+
+PAIRED = """\
+name: paired
+mission:
+  - name: step_a
+    plant: {model: linear, rudder: {limit_deg: 30, rate_limit_dps: null, lag_s: 0}}
+    autopilot: {rate_hz: 50}
+    items: [{heading: {heading_deg: 10, hold_s: 20}}]
+  - name: step_b
+    plant: {model: linear, rudder: {limit_deg: 30, rate_limit_dps: null, lag_s: 0}}
+    autopilot: {rate_hz: 50}
+    items: [{heading: {heading_deg: 20, hold_s: 20}}]
+vary:
+  plant.linear.b2: {scale: [0.7, 1.3]}
+  seed: {uniform: [0, 1000000]}
+samples: 2
+seed: 5
+worst: 1
+variants:
+  ideal: {IDEAL}
+require:
+  - settling_time_2pct_s - settling_time_5pct_s <= 10
+  - 'step_b: p95(settling_time_2pct_s) <= 20'
+  - p95(rudder_total_variation_deg / ideal.rudder_total_variation_deg) <= 5
+  - estimate_yaw_rate_within_3sigma >= 0.9
+""".replace("{IDEAL}", "{" + ", ".join(f"sensors.nav.{k}: {'null' if v is None else v}"
+                                       for k, v in IDEAL_NAV.items()) + "}")
+PAIRED_CRITERION = "p95(rudder_total_variation_deg / ideal.rudder_total_variation_deg) <= 5"
+
+
+@pytest.fixture(scope="module")
+def paired(tmp_path_factory, engine):
+    """The paired campaign run in-process on 2 local workers: (its file, its rows)."""
+    f, _, rows = run_in_process(tmp_path_factory.mktemp("paired"), "paired", PAIRED, engine)
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows.values())
+    return f, rows
+
+
+def test_every_case_has_its_twin_flown_with_the_same_draws(paired):
+    _, rows = paired
+    own = {k: r for k, r in rows.items() if r["variant"] is None}
+    twins = [r for r in rows.values() if r["variant"] == "ideal"]
+    assert len(own) == len(twins) == 4 and {t["variant_of"] for t in twins} == set(own)
+    for t in twins:
+        case = own[t["variant_of"]]
+        assert (t["index"], t["mission"], t["seed"], t["plant.linear.b2"]) == (
+            case["index"], case["mission"], case["seed"], case["plant.linear.b2"])
+        assert t["leg1.estimate_yaw_rate_within_3sigma"] is None  # its gyro has no noise: no σ to be within
+        assert case["leg1.estimate_yaw_rate_within_3sigma"] > 0.9
+        assert t["leg1.rudder_total_variation_deg"] != case["leg1.rudder_total_variation_deg"]  # another run
+
+
+def test_a_paired_campaign_on_one_worker_gives_the_rows_of_two_and_its_worst_cases_replay(paired, tmp_path):
+    """`auvemu campaign` on 1 worker: the rows of the 2-worker run; the paired criterion's value is the
+    ratio of each case's rudder TV to its twin's, computed here from the rows; the worst case and its
+    twin are written as missions that `auvemu mission` reproduces exactly; `campaign report` says the
+    same again."""
+    f, rows = paired
+    out = tmp_path / "one.parquet"
+    r = auvemu("campaign", f, "--workers", "1", "--out", out, "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert stable(ResultStore.existing(out).read()) == stable(rows)
+    s = json.loads(r.stdout)
+    assert (s["runs"], s["cases"], s["variants"], s["ran"], s["expected"]) == (8, 4, ["ideal"], 8, 8)
+    judged = {c["criterion"]: c for c in s["criteria"]}
+    assert list(judged) == ["settling_time_2pct_s - settling_time_5pct_s <= 10",
+                            "step_b: p95(settling_time_2pct_s) <= 20", PAIRED_CRITERION,
+                            "estimate_yaw_rate_within_3sigma >= 0.9"] and all(c["met"] for c in judged.values())
+    own = [x for x in rows.values() if x["variant"] is None]
+    twin = {x["variant_of"]: x for x in rows.values() if x["variant"] == "ideal"}
+    ratios = {x["case_id"]: x["leg1.rudder_total_variation_deg"] / twin[x["case_id"]]["leg1.rudder_total_variation_deg"]
+              for x in own}
+    assert judged[PAIRED_CRITERION]["value"] == max(ratios.values())  # p95 of 4 samples: the largest
+    tails = [x["leg1.settling_time_2pct_s"] - x["leg1.settling_time_5pct_s"] for x in own]
+    assert judged["settling_time_2pct_s - settling_time_5pct_s <= 10"]["value"] == max(tails)
+    step_b = judged["step_b: p95(settling_time_2pct_s) <= 20"]
+    assert step_b["samples"] == 2 and step_b["value"] == max(x["leg1.settling_time_2pct_s"] for x in own
+                                                            if x["mission"] == "step_b")
+    (worst,) = [w for w in s["worst"] if w["criterion"] == PAIRED_CRITERION]
+    assert worst["case_id"] == max(ratios, key=ratios.get) and worst["twins"] == {"ideal": twin[worst["case_id"]][
+        "case_id"]}
+    for path, row in ((worst["file"], rows[worst["case_id"]]), (worst["twin_files"]["ideal"], twin[worst["case_id"]])):
+        leg = run_mission(config.load(mission=path)).report["legs"][0]
+        for k, v in leg.items():
+            if f"leg1.{k}" in row:
+                assert row[f"leg1.{k}"] == (float("inf") if v is None and k.startswith("settling") else v), (path, k)
+    assert worst["twin_files"]["ideal"].endswith(f"-1-{worst['case_id']}.ideal.yaml")
+    rep = auvemu("campaign", "report", out, "--json", cwd=tmp_path)
+    assert rep.returncode == 0, rep.stderr
+    again = json.loads(rep.stdout)
+    for k in ("runs", "cases", "criteria", "metrics", "worst", "ok"):
+        assert again[k] == s[k], k
+    text = auvemu("campaign", "report", out, cwd=tmp_path).stdout
+    assert "campaign paired: 8 runs (8 ok): 4 cases, each also flown as ideal" in text
+    assert re.search(rf"  met     {re.escape(PAIRED_CRITERION)} +value [\d.]+ over 4 samples", text), text
+    assert re.search(r"its twin as ideal: .*\.ideal\.yaml", text), text
+
+
+def test_a_variant_added_to_a_campaign_runs_only_the_twins(paired, tmp_path, engine):
+    """The campaign without its variant first (the same identity: the same cases); then with it, the
+    same command resumes and runs the 4 twins alone."""
+    f, rows = paired
+    plain, stats, _ = run_in_process(tmp_path, "plain", PAIRED.split("variants:")[0] + "require: []\n", engine,
+                                     "grow.parquet")
+    out = tmp_path / "grow.parquet"
+    assert stats.ran == 4 and C.load(f, metric_names()).identity == C.load(plain, metric_names()).identity
+    r = auvemu("campaign", f, "--workers", "1", "--out", out, "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert (s["resumed"], s["ran"], s["runs"]) == (4, 4, 8)
+    assert stable(ResultStore.existing(out).read()) == stable(rows)

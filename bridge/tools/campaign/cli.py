@@ -38,8 +38,9 @@ def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.Argument
               "                       [--timeout S] [--retry-errors] [--csv FILE] [--plot DIR] [--json] [--verbose]\n"
               "                       [--quiet]\n"
               "       auvemu campaign report RESULTS [--csv FILE] [--plot DIR] [--json]",
-        description="Run a campaign file's cases (a base mission with sampled or gridded overrides) in lockstep on "
-                    "every local core, or on a Dask cluster, and judge them against its require: criteria. Results "
+        description="Run a campaign file's cases (a base mission with sampled or gridded overrides, each also "
+                    "flown as every one of its variants: with the same draws) in lockstep on every local core, or on "
+                    "a Dask cluster, and judge them against its require: criteria. Results "
                     "go to a Parquet directory as they arrive; the same command again resumes. `report RESULTS` "
                     "summarises and plots a results directory again without running anything. See "
                     "docs/campaigns.md.")
@@ -143,7 +144,7 @@ def cmd_run(args) -> int:
     camp = C.load(path, metric_names(), samples=args.samples)
     if args.timeout is not None:
         camp.timeout_s = args.timeout
-    cases = list(camp.cases())
+    cases = list(camp.runs())  # every case, and its twin as each variant
     out = Path(args.out) if args.out else Path(f"{camp.name}.parquet")
     store = ResultStore.for_campaign(out, camp)
     try:
@@ -161,8 +162,9 @@ def cmd_run(args) -> int:
                         Bar(camp.name, total=len(cases), unit=" runs", quiet=args.quiet) as bar:
                     def verbose(row, n=[done]):  # noqa: B006 -- a counter
                         n[0] += 1
+                        twin = f", as {row['variant']}" if row["variant"] else ""
                         bar.write(f"auvemu campaign: {n[0]}/{len(cases)} {row['status']} case {row['case_id']} "
-                                  f"(index {row['index']}) {_secs(row['wall_time_s'])}", file=sys.stderr)
+                                  f"(index {row['index']}{twin}) {_secs(row['wall_time_s'])}", file=sys.stderr)
 
                     workers = engine.workers
                     bar.set(done)
@@ -178,7 +180,7 @@ def cmd_run(args) -> int:
         if len(rows) == len(cases):
             store.compact()
         summary = _summary(camp.name, store, rows, camp.criteria, camp.legs, camp.waypoints,
-                           [a.path for a in camp.axes], camp.worst, args)
+                           [a.path for a in camp.axes], camp.worst, [v.name for v in camp.variants], args)
         summary.update(expected=len(cases), ran=stats.ran, resumed=done, wall_time_s=round(stats.wall_time_s, 3),
                        workers=workers, runs_per_minute=E.rate_per_minute(stats.ran, stats.wall_time_s))
         if args.csv:
@@ -202,34 +204,37 @@ def cmd_report(args) -> int:
     _needs()
     store = ResultStore.existing(args.results)
     meta = store.meta
-    criteria = parse_criteria(meta["require"], str(store.path / "_campaign.json"), metric_names(), meta["legs"],
-                              meta["waypoints"])
+    variants = list(meta.get("variants") or {})
+    criteria = parse_criteria(meta["require"], str(store.path / "_campaign.json"), metric_names(),
+                              {b["name"]: (b["legs"], b["waypoints"]) for b in meta["bases"]}, variants)
     rows = sorted(store.read().values(), key=lambda r: r["index"])
     summary = _summary(meta["name"], store, rows, criteria, meta["legs"], meta["waypoints"], meta["inputs"],
-                       meta["worst"], args)
-    summary["expected"] = meta.get("size")
+                       meta["worst"], variants, args)
+    summary["expected"] = meta.get("runs", meta.get("size"))
     if args.csv:
         store.write_csv(args.csv, rows)
         summary["csv"] = args.csv
     return _finish(summary, args)
 
 
-def _summary(name, store, rows, criteria, legs, waypoints, inputs, worst, args) -> dict:
+def _summary(name, store, rows, criteria, legs, waypoints, inputs, worst, variants, args) -> dict:
     from bridge.tools.campaign.summary import summarize
 
     s = {"campaign": name, "identity": store.meta["identity"], "results": str(store.path)}
-    s.update(summarize(rows, criteria, legs, waypoints, inputs, worst))
+    s.update(summarize(rows, criteria, legs, waypoints, inputs, worst, variants))
     s["worst_dir"] = write_worst(store, s["worst"], rows) if s["worst"] else None
     if args.plot:
         from bridge.tools.campaign.plots import plot_all
 
-        s["plots"] = [str(p) for p in plot_all(args.plot, rows, criteria, legs, waypoints, inputs, name)]
+        own = [r for r in rows if r.get("variant") is None]  # the pictures are of the cases' own runs
+        s["plots"] = [str(p) for p in plot_all(args.plot, own, criteria, legs, waypoints, inputs, name)]
     return s
 
 
 def write_worst(store, worst: list[dict], rows: list[dict]) -> str:
     """Each worst case as a stand-alone mission YAML in RESULTS/_worst/ (`auvemu mission FILE` on it
-    reproduces its row's metrics exactly); the files of an earlier summary are replaced."""
+    reproduces its row's metrics exactly), and for a criterion that reads a variant's metrics each
+    twin it read as another (NAME.VARIANT.yaml); the files of an earlier summary are replaced."""
     import yaml
 
     from bridge.files.atomic import atomic_write
@@ -246,34 +251,52 @@ def write_worst(store, worst: list[dict], rows: list[dict]) -> str:
         raise ResultsError(f"{d}: cannot write the worst cases: {e.strerror or e}") from None
     meta = store.meta
     bases = {b["name"]: b for b in meta["bases"]}
+    variants = meta.get("variants") or {}
     by_id = {r["case_id"]: r for r in rows}
-    for w in worst:
-        row = by_id[w["case_id"]]
+
+    def write(row: dict, w: dict, variant: str | None) -> str:
         b = bases[row["mission"]]
         inputs = {k: row[k] for k in meta["inputs"]}
         base = Base(b["name"], b["mapping"], b["source"], b["digest"], b["legs"], b["waypoints"], {})
-        if case_id(base, inputs) != row["case_id"]:  # cannot happen for a directory of one identity
+        overrides = variants[variant] if variant else None
+        if case_id(base, inputs, overrides) != row["case_id"]:  # cannot happen for a directory of one identity
             raise ResultsError(f"{store.path}: case {row['case_id']} does not follow from its inputs")
         mapping = apply_overrides(b["mapping"], inputs)
-        mapping["description"] = (f"campaign {meta['name']}, case {row['case_id']} (index {row['index']}): "
+        if overrides:
+            mapping = apply_overrides(mapping, overrides)
+        twin = f", its twin as {variant} ({row['case_id']})" if variant else ""
+        mapping["description"] = (f"campaign {meta['name']}, case {w['case_id']} (index {row['index']}){twin}: "
                                   f"worst #{w['rank']} of {w['criterion']}")
-        slug = _slug(w["criterion"])
-        name = f"{slug}-{w['rank']}-{row['case_id']}.yaml"
+        name = f"{_slug(w['criterion'])}-{w['rank']}-{w['case_id']}" + (f".{variant}" if variant else "") + ".yaml"
         head = (f"# {mapping['description']}\n# stand-alone: `auvemu mission {name}` reproduces the row's metrics\n")
         text = head + yaml.dump(mapping, Dumper=StrictDumper, sort_keys=False, allow_unicode=True)
         atomic_write(d / name, text)
-        w["file"] = str(d / name)
+        return str(d / name)
+
+    for w in worst:
+        w["file"] = write(by_id[w["case_id"]], w, None)
+        if w.get("twins"):
+            w["twin_files"] = {v: write(by_id[twin], w, v) for v, twin in w["twins"].items()}
     return str(d)
 
 
+SLUG_MAX = 80
+
+
 def _slug(criterion: str) -> str:
-    """A criterion as part of a file name: p95(rudder_total_variation_deg) <= 9 -> p95-rudder_total_variation_deg-le-9."""
+    """A criterion as part of a file name: p95(rudder_total_variation_deg) <= 9 -> p95-rudder_total_variation_deg-le-9,
+    a - b / c -> a-minus-b-per-c; past SLUG_MAX characters cut, with a hash of the whole criterion
+    (two long criteria that begin alike get two names)."""
+    import hashlib
     import re
 
     text = criterion
-    for op, word in (("<=", "-le-"), (">=", "-ge-"), ("<", "-lt-"), (">", "-gt-")):
+    for op, word in (("<=", "-le-"), (">=", "-ge-"), ("<", "-lt-"), (">", "-gt-"), (" - ", "-minus-"), ("/", "-per-")):
         text = text.replace(op, word)
-    return re.sub(r"-+", "-", re.sub(r"[^A-Za-z0-9_.+-]+", "-", text)).strip("-")[:80]
+    slug = re.sub(r"-+", "-", re.sub(r"[^A-Za-z0-9_.+-]+", "-", text)).strip("-")
+    if len(slug) > SLUG_MAX:
+        slug = slug[:SLUG_MAX - 9].rstrip("-") + "-" + hashlib.sha256(criterion.encode()).hexdigest()[:8]
+    return slug
 
 
 def _finish(summary: dict, args) -> int:

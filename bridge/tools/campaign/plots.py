@@ -8,6 +8,9 @@
     sensitivity-METRIC.png     for each metric a criterion names (or the main ones), the metric of
                                each run (its worst leg or waypoint) against each varied input, runs
                                that miss a per-run criterion in red
+
+A criterion is drawn where it is of one metric of the case's own run (`Criterion.metric`); a
+difference, a ratio or a variant's metric is judged in the summary, not drawn.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from pathlib import Path
 from typing import Sequence
 
 from bridge.files.campaign import Criterion
+from bridge.files.criteria import unit_of
 from bridge.files.text import OutputError
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 from bridge.tools.campaign.summary import row_values
@@ -24,14 +28,11 @@ from bridge.tools.report import _pyplot, _save
 
 DEFAULT_SENSITIVITY = ("settling_time_2pct_s", "overshoot_pct", "steady_state_error_deg", "rudder_total_variation_deg",
                        "cross_track_error_rms_on_line_m", "time_to_reach_s")
-UNITS = {"_deg": "°", "_s": "s", "_pct": "%", "_dps": "°/s", "_m": "m", "_share": ""}
 
 
 def _label(metric: str) -> str:
-    for suffix, unit in UNITS.items():
-        if metric.endswith(suffix):
-            return f"{metric} [{unit}]" if unit else metric
-    return metric
+    unit = unit_of(metric)
+    return f"{metric} [{unit}]" if unit else metric
 
 
 def plot_all(directory: str | Path, rows: list[dict], criteria: Sequence[Criterion], legs: int, waypoints: int,
@@ -159,7 +160,7 @@ def _sensitivity(path: Path, ok: list[dict], metric: str, fam: str, counts, inpu
         if not v:
             continue
         bad = any(not all(c.holds(x) for x in row_values(r, fam, metric, c.scope, counts[fam], c.absolute))
-                  for c in per_run)
+                  for c in per_run if c.applies_to(r))
         if any(c.absolute for c in per_run):
             runs.append((r, max(v, key=abs), bad))  # the value farthest from 0, with its sign
         else:

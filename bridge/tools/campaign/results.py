@@ -12,8 +12,9 @@ in flight: every part on disk is whole, and a run again skips the cases it holds
 complete run the parts are compacted into one (the old ones removed after the new one is whole;
 rows are keyed by case id, the last part wins, so a kill in between loses nothing either).
 
-A row: case_id, index, mission, every varied input by its key path, status (ok, invalid, error,
-timeout, crashed), error, wall_time_s, cpu_time_s, worker, sim_time_s, finished, then legN.<metric> for every
+A row: case_id, index, mission, variant and variant_of (a twin: the variant it was flown as and its
+case's id; null for a case's own run), every varied input by its key path (a twin's are its
+case's), status (ok, invalid, error, timeout, crashed), error, wall_time_s, cpu_time_s, worker, sim_time_s, finished, then legN.<metric> for every
 heading leg and wpN.<metric> for every waypoint of the report (a settling time that never came is
 +inf), and the heading trace (trace_t0_s, trace_dt_s, trace_heading_deg, trace_setpoint_deg).
 """
@@ -43,7 +44,7 @@ class ResultsError(Exception):
 
 def columns(campaign: Campaign) -> list[tuple[str, str]]:
     """(name, type) of every column, in order; types: str, int, float, bool, float32_list."""
-    cols = [("case_id", "str"), ("index", "int"), ("mission", "str")]
+    cols = [("case_id", "str"), ("index", "int"), ("mission", "str"), ("variant", "str"), ("variant_of", "str")]
     cols += [(a.path, a.column_type) for a in campaign.axes]
     cols += [("status", "str"), ("error", "str"), ("wall_time_s", "float"), ("cpu_time_s", "float"), ("worker", "str"),
              ("sim_time_s", "float"), ("finished", "bool")]
@@ -66,7 +67,8 @@ def _arrow_schema(cols: list[tuple[str, str]]):
 
 def row_of(case, result: dict, campaign: Campaign) -> dict:
     """The row of a finished case (its result from worker.run_case)."""
-    row: dict[str, Any] = {"case_id": case.case_id, "index": case.index, "mission": case.mission, **case.inputs}
+    row: dict[str, Any] = {"case_id": case.case_id, "index": case.index, "mission": case.mission,
+                           "variant": case.variant, "variant_of": case.variant_of, **case.inputs}
     for k in ("status", "error", "wall_time_s", "cpu_time_s", "worker", "sim_time_s", "finished"):
         row[k] = result.get(k)
     for i, leg in enumerate(result.get("legs") or [], 1):
@@ -88,7 +90,8 @@ def meta_of(campaign: Campaign) -> dict:
     return {
         "format": FORMAT, "identity": campaign.identity, "name": campaign.name, "source": campaign.source,
         "description": campaign.description, "spec": campaign.spec, "samples": campaign.samples,
-        "size": campaign.size, "require": [c.text for c in campaign.criteria], "worst": campaign.worst,
+        "size": campaign.size, "runs": campaign.run_count, "require": [c.text for c in campaign.criteria],
+        "worst": campaign.worst, "variants": {v.name: v.overrides for v in campaign.variants},
         "bases": [{"name": b.name, "source": b.source, "digest": b.digest, "legs": b.legs, "waypoints": b.waypoints,
                    "mapping": b.mapping} for b in campaign.bases],
         "inputs": [a.path for a in campaign.axes], "legs": campaign.legs, "waypoints": campaign.waypoints,
@@ -223,7 +226,8 @@ class ResultStore:
         parts = self.parts()
         if len(parts) <= 1:
             return
-        rows = sorted(self.read().values(), key=lambda r: r["index"])
+        rows = sorted(self.read().values(), key=lambda r: (r["index"], r.get("variant") is not None,
+                                                          r.get("variant") or ""))
         n = int(_PART.match(parts[-1].name).group(1)) + 1
         self._write(self.path / f"part-{n:06d}.parquet", rows)
         for part in parts:
