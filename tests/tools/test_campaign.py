@@ -558,9 +558,10 @@ def test_a_paired_campaign_on_one_worker_gives_the_rows_of_two_and_its_worst_cas
     assert re.search(r"its twin as ideal: .*\.ideal\.yaml", text), text
 
 
-def test_a_variant_added_to_a_campaign_runs_only_the_twins(paired, tmp_path, engine):
+def test_a_variant_added_or_changed_runs_only_the_twins(paired, tmp_path, engine):
     """The campaign without its variant first (the same identity: the same cases); then with it, the
-    same command resumes and runs the 4 twins alone."""
+    same command resumes and runs the 4 twins alone; with the variant's keys changed, 4 new twins,
+    and the report leaves the old ones out."""
     f, rows = paired
     plain, stats, _ = run_in_process(tmp_path, "plain", PAIRED.split("variants:")[0] + "require: []\n", engine,
                                      "grow.parquet")
@@ -571,3 +572,13 @@ def test_a_variant_added_to_a_campaign_runs_only_the_twins(paired, tmp_path, eng
     s = json.loads(r.stdout)
     assert (s["resumed"], s["ran"], s["runs"]) == (4, 4, 8)
     assert stable(ResultStore.existing(out).read()) == stable(rows)
+    changed = tmp_path / "changed.yaml"
+    assert "sensors.nav.heading_noise_deg: 0," in PAIRED
+    changed.write_text(PAIRED.replace("sensors.nav.heading_noise_deg: 0,", "sensors.nav.heading_noise_deg: 0.01,"))
+    r = auvemu("campaign", changed, "--workers", "1", "--out", out, "--json", cwd=tmp_path)
+    s = json.loads(r.stdout)
+    assert (s["resumed"], s["ran"], s["runs"]) == (4, 4, 8)
+    stored = ResultStore.existing(out).read()
+    assert len(stored) == 12  # the old twins are kept ...
+    rep = json.loads(auvemu("campaign", "report", out, "--json", cwd=tmp_path).stdout)
+    assert (rep["runs"], rep["cases"], rep["criteria"]) == (8, 4, s["criteria"])  # ... and not judged

@@ -207,7 +207,7 @@ def cmd_report(args) -> int:
     variants = list(meta.get("variants") or {})
     criteria = parse_criteria(meta["require"], str(store.path / "_campaign.json"), metric_names(),
                               {b["name"]: (b["legs"], b["waypoints"]) for b in meta["bases"]}, variants)
-    rows = sorted(store.read().values(), key=lambda r: r["index"])
+    rows = sorted(_declared(store.read().values(), meta), key=lambda r: r["index"])
     summary = _summary(meta["name"], store, rows, criteria, meta["legs"], meta["waypoints"], meta["inputs"],
                        meta["worst"], variants, args)
     summary["expected"] = meta.get("runs", meta.get("size"))
@@ -231,6 +231,26 @@ def _summary(name, store, rows, criteria, legs, waypoints, inputs, worst, varian
     return s
 
 
+def _base(meta: dict, name: str):
+    """A base mission of a results directory, as far as case ids need it."""
+    from bridge.files.campaign import Base
+
+    b = next(x for x in meta["bases"] if x["name"] == name)
+    return Base(b["name"], b["mapping"], b["source"], b["digest"], b["legs"], b["waypoints"], {})
+
+
+def _declared(rows, meta: dict) -> list[dict]:
+    """The stored rows but the twins the campaign, as last run, does not fly: of a variant it no
+    longer declares, or whose keys have changed since (its twins have other ids now)."""
+    from bridge.files.campaign import case_id
+
+    variants = meta.get("variants") or {}
+    return [r for r in rows if r.get("variant") is None or (
+        r["variant"] in variants and r["case_id"] == case_id(_base(meta, r["mission"]),
+                                                             {k: r[k] for k in meta["inputs"]},
+                                                             variants[r["variant"]]))]
+
+
 def write_worst(store, worst: list[dict], rows: list[dict]) -> str:
     """Each worst case as a stand-alone mission YAML in RESULTS/_worst/ (`auvemu mission FILE` on it
     reproduces its row's metrics exactly), and for a criterion that reads a variant's metrics each
@@ -238,7 +258,7 @@ def write_worst(store, worst: list[dict], rows: list[dict]) -> str:
     import yaml
 
     from bridge.files.atomic import atomic_write
-    from bridge.files.campaign import Base, apply_overrides, case_id
+    from bridge.files.campaign import apply_overrides, case_id
     from bridge.files.yamlio import StrictDumper
     from bridge.tools.campaign.results import WORST_DIR, ResultsError
 
@@ -250,18 +270,16 @@ def write_worst(store, worst: list[dict], rows: list[dict]) -> str:
     except OSError as e:
         raise ResultsError(f"{d}: cannot write the worst cases: {e.strerror or e}") from None
     meta = store.meta
-    bases = {b["name"]: b for b in meta["bases"]}
     variants = meta.get("variants") or {}
     by_id = {r["case_id"]: r for r in rows}
 
     def write(row: dict, w: dict, variant: str | None) -> str:
-        b = bases[row["mission"]]
+        base = _base(meta, row["mission"])
         inputs = {k: row[k] for k in meta["inputs"]}
-        base = Base(b["name"], b["mapping"], b["source"], b["digest"], b["legs"], b["waypoints"], {})
         overrides = variants[variant] if variant else None
         if case_id(base, inputs, overrides) != row["case_id"]:  # cannot happen for a directory of one identity
             raise ResultsError(f"{store.path}: case {row['case_id']} does not follow from its inputs")
-        mapping = apply_overrides(b["mapping"], inputs)
+        mapping = apply_overrides(base.mapping, inputs)
         if overrides:
             mapping = apply_overrides(mapping, overrides)
         twin = f", its twin as {variant} ({row['case_id']})" if variant else ""

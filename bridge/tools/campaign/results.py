@@ -14,9 +14,10 @@ rows are keyed by case id, the last part wins, so a kill in between loses nothin
 
 A row: case_id, index, mission, variant and variant_of (a twin: the variant it was flown as and its
 case's id; null for a case's own run), every varied input by its key path (a twin's are its
-case's), status (ok, invalid, error, timeout, crashed), error, wall_time_s, cpu_time_s, worker, sim_time_s, finished, then legN.<metric> for every
-heading leg and wpN.<metric> for every waypoint of the report (a settling time that never came is
-+inf), and the heading trace (trace_t0_s, trace_dt_s, trace_heading_deg, trace_setpoint_deg).
+case's), status (ok, invalid, error, timeout, crashed), error, wall_time_s, cpu_time_s, worker,
+sim_time_s, finished, then legN.<metric> for every heading leg and wpN.<metric> for every waypoint
+of the report (a settling time that never came is +inf), and the heading trace (trace_t0_s,
+trace_dt_s, trace_heading_deg, trace_setpoint_deg).
 """
 
 from __future__ import annotations
