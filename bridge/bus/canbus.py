@@ -126,12 +126,14 @@ def open_bus(spec: BusSpec, channel=None) -> can.BusABC:
 
 def _why(e: BaseException) -> str:
     """An error in one line: the operating system's words where an OSError lies underneath
-    (python-can wraps pyserial's, whose text repeats the device and the errno twice)."""
+    (python-can wraps pyserial's, whose text repeats the device and the errno twice), unless an
+    error was raised `from None`, which has already put it in its own words."""
     cause: BaseException | None = e
     while cause is not None:
         if isinstance(cause, OSError) and cause.errno:
             return os.strerror(cause.errno)
-        cause = cause.__cause__ or cause.__context__
+        # an error raised `from None` already says it in its own words (the mcast bus's)
+        cause = cause.__cause__ or (None if cause.__suppress_context__ else cause.__context__)
     return " ".join(str(e).split()) or type(e).__name__
 
 

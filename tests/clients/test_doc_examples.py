@@ -86,6 +86,7 @@ def test_mavproxy_scripted_with_cmd_behaves_as_documented(tmp_path, commands, mo
         mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
         if not any("Detected vehicle 1:1" in line for line in mp.seen):  # before the ACKs or after: either order
             mp.expect("Detected vehicle 1:1")
+        v.expect(" ARMED ")  # the console's status line comes on its own period: wait for one armed
     finally:
         mp.close()
         out = v.stop()
