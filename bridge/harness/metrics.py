@@ -3,7 +3,8 @@
 For a heading leg with step Δ = ψd − ψ(0) and error e = ψ − ψd (angles wrapped to ±180°):
 
     settling time (band b)  the last time |e| > b·|Δ| (0 if never); infinite (None) if still
-                            outside the band at the end of the leg. Reported for b = 2 % and 5 %.
+                            outside the band at the end of the leg. Reported for b = 2 % and 5 %,
+                            and for the tight band max(0.5 % of |Δ|, 0.05°)
     overshoot               max(0, max over the leg of sign(Δ)·e) / |Δ|, in %
     steady-state error      mean of e over the last 10 s of the leg, in degrees
     rudder total variation  Σ |δ_k − δ_(k−1)| over the leg in degrees, from the rudder at the
@@ -30,13 +31,19 @@ import numpy as np
 
 SSE_WINDOW_S = 10.0
 HF_CUTOFF_HZ = 1.0
+TIGHT_BAND = 0.005  # settling_time_0p5pct_s: 0.5 % of the step ...
+TIGHT_BAND_MIN_DEG = 0.05  # ... or this, whichever is larger (a small step's 0.5 % is below what sensors resolve)
 
 
 LEG_KEYS = (
-    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct",
+    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "settling_time_0p5pct_s", "overshoot_pct",
     "steady_state_error_deg", "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
 )
+
+
+# the settling times (None: never settled, infinite in a campaign's rows)
+SETTLING_KEYS = ("settling_time_2pct_s", "settling_time_5pct_s", "settling_time_0p5pct_s")
 
 
 # the metrics of each waypoint in a mission report (waypoint_metrics also gives its item, position and radius)
@@ -106,6 +113,7 @@ def leg_metrics(
         "duration_s": float(t[-1] - t[0] + 1.0 / rate_hz),
         "settling_time_2pct_s": None,
         "settling_time_5pct_s": None,
+        "settling_time_0p5pct_s": None,
         "overshoot_pct": None,
         "steady_state_error_deg": float(np.mean(e[window])),
         "rudder_total_variation_deg": tv,
@@ -125,6 +133,7 @@ def leg_metrics(
     if abs(step) > 1e-9:
         out["settling_time_2pct_s"] = settling_time(t, e, 0.02 * abs(step))
         out["settling_time_5pct_s"] = settling_time(t, e, 0.05 * abs(step))
+        out["settling_time_0p5pct_s"] = settling_time(t, e, max(TIGHT_BAND * abs(step), TIGHT_BAND_MIN_DEG))
         out["overshoot_pct"] = max(0.0, float(np.max(math.copysign(1.0, step) * e))) / abs(step) * 100.0
     return out
 

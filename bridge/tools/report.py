@@ -37,7 +37,8 @@ def _pct(share) -> str:
 
 LEG_NOTES = ("settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
              "leg's last 10 s; HF share: the rudder's power above 1 Hz")
-HOLD_NOTES = ("hold error: RMS of ψ − ψd over the leg's last 10 s; rudder rate: RMS of the servo's rate; "
+HOLD_NOTES = ("settle 0.5%: the last time |ψ − ψd| > 0.5 % of the step or 0.05°, whichever is larger; "
+              "hold error: RMS of ψ − ψd over the leg's last 10 s; rudder rate: RMS of the servo's rate; "
               "estimate error: RMS of the firmware's heading against the true one")
 
 
@@ -99,9 +100,11 @@ def summary_lines(report: dict) -> list[str]:
     if not report["legs"]:
         lines.append("  (no heading legs)")
     else:
-        lines += ["", "leg  heading   hold error RMS  rudder rate RMS  estimate error RMS"]
+        lines += ["", "leg  heading   settle 0.5%  hold error RMS  rudder rate RMS  estimate error RMS"]
         for i, m in enumerate(report["legs"], 1):
-            lines.append(f"{i:>3}  {m['heading_deg']:>6.1f}°  {_opt(m.get('heading_error_rms_deg'), 4, '°'):>14}  "
+            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+            lines.append(f"{i:>3}  {m['heading_deg']:>6.1f}°  {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11}  "
+                         f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>14}  "
                          f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>15}  "
                          f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>18}")
         lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
@@ -138,11 +141,13 @@ def compare_lines(runs, sensors: str = "mission") -> list[str]:
                          f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
                          f"{_signed_opt(m['steady_state_error_deg'], 4):>9} {_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
                          f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
-    lines += ["", f"{'controller':<19} {'leg':>3} {'hold error RMS':>15} {'rudder rate RMS':>16} "
+    lines += ["", f"{'controller':<19} {'leg':>3} {'settle 0.5%':>11} {'hold error RMS':>15} {'rudder rate RMS':>16} "
                   f"{'estimate error RMS':>19}"]
     for r in runs:
         for i, m in enumerate(r.report["legs"], 1):
-            lines.append(f"{r.report['controller']:<19} {i:>3} {_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
+            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+            lines.append(f"{r.report['controller']:<19} {i:>3} {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
+                         f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
                          f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
                          f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")
     return lines + ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]

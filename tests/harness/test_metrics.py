@@ -23,6 +23,22 @@ def test_settling_time_of_an_exponential_approach():
     assert m["steady_state_error_deg"] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_the_tight_settling_band_is_half_a_percent_or_five_hundredths_of_a_degree():
+    """settling_time_0p5pct_s: the band is max(0.5 % of |Δ|, 0.05°). ψ = Δ(1 − e^{−t}) is inside
+    it from ln(|Δ| / band): a 20° step's band is 0.1° (ln 200 = 5.298 s); a 2° step's 0.5 % would
+    be 0.01°, so its band is 0.05° (ln 40 = 3.689 s); the conventions are settling_time's."""
+    for step, settle in ((20.0, math.log(200)), (2.0, math.log(40)), (-20.0, math.log(200))):
+        psi = step * (1 - np.exp(-T))
+        m = leg_metrics(T, psi, step, np.zeros_like(T), RATE)
+        assert m["settling_time_0p5pct_s"] == pytest.approx(settle, abs=1 / RATE), step
+    still_off = np.full_like(T, 19.85)  # 0.15° short of 20° at the end: outside a 0.1° band
+    assert leg_metrics(T, still_off, 20.0, np.zeros_like(T), RATE)["settling_time_0p5pct_s"] is None
+    within = 20.0 + 0.04 * np.sin(T)  # never more than 0.04° off, inside the 0.1° band all along
+    within[0] = 0.0  # ... after a start that makes it a 20° step
+    assert leg_metrics(T, within, 20.0, np.zeros_like(T), RATE)["settling_time_0p5pct_s"] == pytest.approx(1 / RATE)
+    assert leg_metrics(T, np.zeros_like(T), 0.0, np.zeros_like(T), RATE)["settling_time_0p5pct_s"] is None  # no step
+
+
 def test_overshoot_and_steady_state_error_of_a_damped_oscillation():
     """ψ = Δ(1 − e^{−ζωt}(cos ω_d t + …)) with ζ = 0.3 overshoots by e^{−πζ/√(1−ζ²)} = 37.2 %."""
     z, w = 0.3, 1.0

@@ -14,7 +14,8 @@ import pytest
 from conftest import MISSIONS, ROOT
 
 LEG_KEYS = {
-    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct", "steady_state_error_deg",
+    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "settling_time_0p5pct_s", "overshoot_pct",
+    "steady_state_error_deg",
     "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
     "hold_s", "elapsed_s", "cut_short",  # what the run did with the leg (tests/harness/test_report_status.py)
@@ -44,6 +45,8 @@ def test_mission_json_is_one_object_with_the_agreed_keys():
     (leg,) = report["legs"]
     assert set(leg) == LEG_KEYS
     assert leg["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.3)
+    # a 2° step's 0.5 % is 0.01°: its band is the 0.05° floor, wider than the 2 % band (measured 14.45 s)
+    assert leg["settling_time_0p5pct_s"] == pytest.approx(14.45, abs=0.3)
 
 
 def test_infinite_settling_time_is_null():

@@ -97,10 +97,12 @@ def _run(task: dict):
 def result_of(run) -> dict:
     """The metrics of a MissionRun as a campaign row holds them: a leg's settling time that never came
     is +inf (a leg without a step has none: None), as are the waypoints' figures."""
+    from bridge.harness.metrics import SETTLING_KEYS
+
     legs = []
     for m in run.report["legs"]:
         m = dict(m)
-        for k in ("settling_time_2pct_s", "settling_time_5pct_s"):
+        for k in SETTLING_KEYS:
             if m[k] is None and m["overshoot_pct"] is not None:
                 m[k] = math.inf
         legs.append(m)
