@@ -108,6 +108,7 @@ class Status:
     node_failsafe: bool = False
     ticks: int = 0
     mission_index: int = 0
+    setpoint_direction: int = 0  # the setpoint is to be reached turning this way (0: the shorter way)
 
 
 @dataclass
@@ -143,6 +144,7 @@ class Firmware:
         self.mode: ModeId = ModeId.HEADING_HOLD
         self.armed = False
         self.setpoint_rad: float | None = None
+        self._turn = (math.nan, 0)  # (setpoint, direction) of the last directed turn (command_turn)
         self.speed_mps = p["SPD_CRUISE"]
         self._manual = (0.0, -1e9)  # (yaw stick in [−1, 1], when it was received)
         self._yaw_rate = (0.0, -1e9)  # (yaw-rate setpoint [rad/s], when it was received)
@@ -243,8 +245,15 @@ class Firmware:
                 max_rate_radps is not None and not (max_rate_radps > 0 and math.isfinite(max_rate_radps))):
             return "invalid heading setpoint"
         self.setpoint_rad = wrap_pi(heading_rad)
-        self.controller.command_turn(direction, max_rate_radps)
+        self.command_turn(direction, max_rate_radps, self.setpoint_rad)
         return None
+
+    def command_turn(self, direction: int, max_rate_radps: float | None, setpoint_rad: float | None = None) -> None:
+        """The next setpoint (`setpoint_rad`, if known) is to be reached turning this way (0: the
+        shorter way), no faster than max_rate_radps (None: the controller's limit). The status
+        says the direction for as long as that setpoint stands (Status.setpoint_direction)."""
+        self.controller.command_turn(direction, max_rate_radps)
+        self._turn = (math.nan if setpoint_rad is None else setpoint_rad, direction)
 
     def set_speed(self, speed_mps: float, now_s: float) -> str | None:
         """Cruise speed (DO_CHANGE_SPEED); None if taken, else why it was refused."""
@@ -494,6 +503,8 @@ class Firmware:
         st.node_failsafe = node_failsafe
         st.ticks += 1
         st.mission_index = self.mission_executor.index if self.mission_executor else 0
+        turn_sp, direction = self._turn
+        st.setpoint_direction = direction if self.setpoint_rad == turn_sp else 0
 
     def _tune_controller_to_estimator(self) -> None:
         self.controller.set_estimate_covariance(getattr(self.estimator, "P_post", None))

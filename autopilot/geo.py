@@ -17,6 +17,20 @@ def wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def turn_angle(from_angle, to_angle, direction: int = 0, full_turn: float = 2.0 * math.pi):
+    """The turn from one heading to another as it is asked for: the shorter way (direction 0,
+    in [−half, half) of a full turn), clockwise (1, in [0, full)) or counter-clockwise (−1, in
+    (−full, 0]): MAV_CMD_CONDITION_YAW's param 3. Radians, or degrees with full_turn 360; numpy
+    arrays too."""
+    half = full_turn / 2.0
+    d = (to_angle - from_angle + half) % full_turn - half
+    if direction > 0:
+        return d + full_turn * (d < 0)
+    if direction < 0:
+        return d - full_turn * (d > 0)
+    return d
+
+
 def wrap_180(angle_deg: float) -> float:
     """The angle in −180..180 degrees; one already in that range is returned as it is, bit for
     bit (math.remainder is exact)."""

@@ -176,7 +176,8 @@ class MissionExecutor:
             if isinstance(item, HeadingLeg):
                 if not pr.announced_turn:
                     pr.announced_turn = True
-                    fw.controller.command_turn(item.direction, math.radians(item.rate_dps) if item.rate_dps else None)
+                    fw.command_turn(item.direction, math.radians(item.rate_dps) if item.rate_dps else None,
+                                    item.heading_rad)
                 self.last_heading_rad = item.heading_rad
                 if item.hold_s is not None:
                     if elapsed < item.hold_s - 1e-9:
@@ -198,7 +199,7 @@ class MissionExecutor:
                 if self.los is None or self.paths.get(self.index) is not self.los:
                     self.los = LosState(self._path_start(est), item.position(self.frame))
                     self.paths[self.index] = self.los
-                    fw.controller.command_turn(0, turn_rate)
+                    fw.command_turn(0, turn_rate)
                 sp = los_heading(self.los, est.north_m, est.east_m, est.u, est.v, fw.dt, p["GUID_LOOKAHEAD"],
                                  bool(p["GUID_CRAB"]), p["GUID_CRAB_TAU"], p["GUID_KI"])
                 radius = item.radius_m if item.radius_m else p["GUID_WP_RADIUS"]

@@ -1,6 +1,8 @@
 """Control-quality metrics, one definition everywhere (tests, reports, benchmarks; docs/missions.md).
 
-For a heading leg with step Δ = ψd − ψ(0) and error e = ψ − ψd (angles wrapped to ±180°):
+For a heading leg with step Δ = ψd − ψ(0) and error e = ψ − ψd, ψd the target as the leg asked
+for it (the shorter way, wrapped to ±180° from ψ(0); a clockwise or counter-clockwise turn however
+far it goes):
 
     settling time (band b)  the last time |e| > b·|Δ| (0 if never); infinite (None) if still
                             outside the band at the end of the leg. Reported for b = 2 % and 5 %,
@@ -28,6 +30,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from autopilot.geo import turn_angle
 
 SSE_WINDOW_S = 10.0
 HF_CUTOFF_HZ = 1.0
@@ -99,11 +103,15 @@ def leg_metrics(
     servo_deg: np.ndarray | None = None,
     estimate_deg: np.ndarray | None = None,
     servo_before_deg: float | None = None,
+    direction: int = 0,
 ) -> dict:
     """Metrics of one heading leg; t, heading, rudder (commanded), servo (its position) and the
-    estimated heading are the leg's samples."""
-    e = _wrap_deg(heading_deg - setpoint_deg)
-    step = float(_wrap_deg(setpoint_deg - heading_deg[0]))
+    estimated heading are the leg's samples, the heading on a continuous convention (the plant's:
+    past 180° it reads 190°). The step is the turn the leg asked for from the heading it began at:
+    the shorter way (direction 0), or clockwise (1) or counter-clockwise (−1) however far that is
+    (350° clockwise from 0° is a +350° step, not −10°); e is the heading's error from that target."""
+    step = float(turn_angle(float(heading_deg[0]), float(setpoint_deg), direction, 360.0))
+    e = np.asarray(heading_deg) - (float(heading_deg[0]) + step)
     start_rudder = rudder_deg[0] if rudder_before_deg is None else rudder_before_deg
     tv = float(np.abs(np.diff(np.concatenate(([start_rudder], rudder_deg)))).sum())
     window = t >= t[-1] - SSE_WINDOW_S + 1e-9
@@ -165,7 +173,7 @@ def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
             cols["t_s"][idx], cols["heading_deg"][idx], math.degrees(leg.heading_rad),
             cols["rudder_cmd_deg"][idx], rate_hz, before,
             servo_deg=cols["rudder_deg"][idx], estimate_deg=cols["est_heading_deg"][idx],
-            servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None,
+            servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None, direction=leg.direction,
         )
         m["item"] = i
         m["hold_s"] = leg.hold_s

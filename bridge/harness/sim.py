@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from autopilot.firmware import Firmware
-from autopilot.geo import LocalFrame
+from autopilot.geo import LocalFrame, turn_angle
 from autopilot.messages import (
     MODE_OPERATIONAL,
     ActuatorStatus,
@@ -305,6 +305,7 @@ class Simulation:
         self.params.check = design_check(self.rate_hz)  # no write may leave the firmware without a controller
         self.board = PlantBoard(cfg, board_port, self.params, self.rate_hz, self.frame)
         self.recorder = Recorder(enabled=record)
+        self._directed_setpoint: tuple[float, int, float] | None = None  # (setpoint, direction, as logged)
         self._events = list(cfg.events)
         before, after = self.board.tasks()
         tasks = [Task("events", self.rate_hz, self._run_events), *before, *self.firmware.tasks(),
@@ -349,8 +350,7 @@ class Simulation:
         s = self.board.state
         st = fw.status
         psi = s.psi
-        sp = st.setpoint_rad
-        sp_unwrapped = math.nan if sp is None else psi + _wrap(sp - psi)
+        sp_unwrapped = self._setpoint_as_asked(psi, st.setpoint_rad, st.setpoint_direction)
         ref_unwrapped = psi + _wrap(st.heading_ref_rad - psi)
         self.recorder.append((
             now_s, math.degrees(psi), math.degrees(sp_unwrapped), math.degrees(ref_unwrapped), s.v,
@@ -359,6 +359,20 @@ class Simulation:
             st.mission_index if st.mode == ModeId.AUTO and st.armed else -1,
             *_estimate_columns(st.est),
         ))
+
+    def _setpoint_as_asked(self, psi: float, sp: float | None, direction: int) -> float:
+        """The setpoint on the true heading's continuous convention, as the turn to it was asked
+        for: the shorter way, the setpoint within 180° of the heading (as the log has always had
+        it); a directed turn's (CONDITION_YAW clockwise to 350° from 0°: +350°, not −10°) fixed
+        where the turn began, so that it neither jumps halfway round nor follows the heading."""
+        if sp is None:
+            return math.nan
+        if direction == 0:
+            return psi + _wrap(sp - psi)
+        held = self._directed_setpoint
+        if held is None or held[:2] != (sp, direction):
+            held = self._directed_setpoint = (sp, direction, psi + turn_angle(psi, sp, direction))
+        return held[2]
 
     def run_mission(self, progress: Progress | None = None) -> bool:
         """Run the mission in lockstep from its start to its end: its fixed length, duration_s, or

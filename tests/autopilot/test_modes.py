@@ -96,3 +96,25 @@ def test_the_intended_mode_during_a_ground_station_failsafe_is_the_one_it_return
     fw.gcs_heartbeat(emu.now_s)
     emu.step(0.1)
     assert fw.mode == fw.intended_mode == ModeId.HEADING_HOLD
+
+
+def test_a_guided_turn_the_long_way_is_logged_as_that_turn():
+    """CONDITION_YAW clockwise to 350° from 0° (Firmware.set_heading direction 1): the status
+    says the direction while that setpoint stands, and the log's setpoint is +350° throughout the
+    turn, not −10° jumping to 350° when the heading passes 170°; the next setpoint, the shorter
+    way, is logged within 180° of the heading again."""
+    with Emulator(mavlink=[], params_file=None, keep_log=True) as emu:
+        fw = emu.firmware
+        emu.step(0.1)
+        assert fw.set_mode(ModeId.GUIDED, emu.now_s) is None and fw.arm(emu.now_s) is None
+        assert fw.set_heading(math.radians(350.0), direction=1) is None
+        emu.step(100.0)
+        assert fw.status.setpoint_direction == 1
+        cols = emu.sim.recorder.columns()
+        turning = cols["t_s"] > 0.1
+        assert set(cols["setpoint_deg"][turning]) == {350.0}
+        assert cols["heading_deg"][-1] == pytest.approx(350.0, abs=1.0)  # turned clockwise all the way
+        assert fw.set_heading(math.radians(340.0)) is None
+        emu.step(1.0)
+        assert fw.status.setpoint_direction == 0
+        assert emu.sim.recorder.columns()["setpoint_deg"][-1] == pytest.approx(340.0)

@@ -63,6 +63,24 @@ def test_steps_are_wrapped():
     assert m["settling_time_2pct_s"] == pytest.approx(math.log(50), abs=1 / RATE)
 
 
+@pytest.mark.parametrize("direction, target", [(1, 350.0), (-1, 10.0)])
+def test_a_turn_the_long_way_is_the_step_it_asked_for(direction, target):
+    """350° clockwise from 0° (or 10° counter-clockwise) is a 350° turn: ψ = ±5°/s·t, held at the
+    target from 70 s, is a ±350° step without overshoot, inside its 2 % band (7°) from 68.6 s, and
+    inside 0.5 % (1.75°) from 69.65 s. Read the shorter way it would be a ∓10° step (with its error
+    wrapped to ±180°, 0.1 called the turn an overshoot of 1 799 %)."""
+    t = np.arange(0, 120, 1 / RATE)
+    psi = direction * np.minimum(5.0 * t, 350.0)
+    m = leg_metrics(t, psi, target, np.zeros_like(t), RATE, direction=direction)
+    assert m["step_deg"] == pytest.approx(direction * 350.0)
+    assert m["overshoot_pct"] == 0.0
+    assert m["settling_time_2pct_s"] == pytest.approx(68.6, abs=1 / RATE)
+    assert m["settling_time_0p5pct_s"] == pytest.approx(69.65, abs=1 / RATE)
+    assert m["steady_state_error_deg"] == pytest.approx(0.0, abs=1e-9)
+    shortest = leg_metrics(t, psi, target, np.zeros_like(t), RATE)
+    assert shortest["step_deg"] == pytest.approx(-direction * 10.0)
+
+
 def test_rudder_total_variation_counts_the_first_move():
     rudder = np.concatenate(([1.0, 1.0, -0.5], np.zeros(len(T) - 3)))
     m = leg_metrics(T, np.zeros_like(T), 2.0, rudder, RATE, rudder_before_deg=0.0)

@@ -191,6 +191,22 @@ def test_the_end_holds_the_last_heading():
     assert any(e.text == "Mission complete: holding heading 25.0°" for e in fw.events)
 
 
+def test_a_leg_that_turns_the_long_way_is_measured_and_logged_as_that_turn():
+    """`direction: cw` to 350° from 0°: the metrics follow the 350° turn that was asked for (a
+    +350° step, not −10° with an overshoot of 1 799 %), and the log's setpoint, which the plots
+    draw, is 350° from the leg's first tick to its end instead of jumping from −10° halfway round."""
+    cfg = config.load(overrides={"bus.interface": "memory"})
+    from dataclasses import replace
+
+    run = run_mission(replace(cfg, mission=Mission((HeadingLeg(350.0, hold_s=120.0, direction=1),))))
+    (leg,) = run.legs
+    assert leg["step_deg"] == pytest.approx(350.0)
+    assert leg["overshoot_pct"] < 1.0 and leg["settling_time_2pct_s"] < 100.0
+    sp = run.columns["setpoint_deg"][run.columns["item"] == 0]
+    assert len(sp) == 6000 and set(sp) == {350.0}
+    assert max(run.columns["heading_deg"]) == pytest.approx(350.0, abs=1.0)  # it did turn all the way
+
+
 def test_set_current_item():
     sim = mission_sim([HeadingLeg(10.0, hold_s=100.0), HeadingLeg(-30.0, hold_s=100.0)])
     sim.scheduler.run(until_s=5)
