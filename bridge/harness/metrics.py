@@ -8,13 +8,17 @@ far it goes):
                             outside the band at the end of the leg. Reported for b = 2 % and 5 %,
                             and for the tight band max(0.5 % of |Δ|, 0.05°)
     overshoot               max(0, max over the leg of sign(Δ)·e) / |Δ|, in %
-    steady-state error      mean of e over the last 10 s of the leg, in degrees
+    steady-state error      mean of e over the last 10 s of the leg, in degrees; None for a leg
+                            without a steady part: one held until settled (it ends as soon as it
+                            has settled, so its last 10 s are the end of its transient) or one
+                            shorter than 10 s
     rudder total variation  Σ |δ_k − δ_(k−1)| over the leg in degrees, from the rudder at the
                             start of the leg
     rudder HF power share   with the leg's mean removed, the share of the rudder signal's power
                             (FFT) above 1 Hz
     rudder max              max |δ| in degrees
-    heading error RMS       RMS of e over the last 10 s of the leg, in degrees (the hold's quality)
+    heading error RMS       RMS of e over the last 10 s of the leg, in degrees (the hold's quality);
+                            None where the steady-state error is
     rudder rate RMS         RMS of the servo's rate dδ_s/dt over the leg, in °/s (what wears a
                             real rudder: δ_s is the servo's position, not the command)
     estimate heading error  RMS over the leg of the firmware's estimated heading against the true
@@ -82,6 +86,14 @@ def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
     return float(t[last + 1] - t[0])
 
 
+def steady_window(duration_s: float, until_settled: bool) -> bool:
+    """Whether a leg has a steady part for the steady-state error and the hold error: its last
+    SSE_WINDOW_S, if it lasted that long and its end was not the moment it settled (a leg held
+    until settled ends MIS_SETTLE_S after it came within MIS_SETTLE_DEG: its last 10 s are the
+    end of its transient)."""
+    return not until_settled and duration_s >= SSE_WINDOW_S - 1e-9
+
+
 def hf_power_share(x: np.ndarray, rate_hz: float, cutoff_hz: float = HF_CUTOFF_HZ) -> float:
     if len(x) < 2:
         return 0.0
@@ -104,30 +116,34 @@ def leg_metrics(
     estimate_deg: np.ndarray | None = None,
     servo_before_deg: float | None = None,
     direction: int = 0,
+    until_settled: bool = False,
 ) -> dict:
     """Metrics of one heading leg; t, heading, rudder (commanded), servo (its position) and the
     estimated heading are the leg's samples, the heading on a continuous convention (the plant's:
     past 180° it reads 190°). The step is the turn the leg asked for from the heading it began at:
     the shorter way (direction 0), or clockwise (1) or counter-clockwise (−1) however far that is
-    (350° clockwise from 0° is a +350° step, not −10°); e is the heading's error from that target."""
+    (350° clockwise from 0° is a +350° step, not −10°); e is the heading's error from that target.
+    until_settled: the leg ended when it settled (no steady window: see steady_window)."""
     step = float(turn_angle(float(heading_deg[0]), float(setpoint_deg), direction, 360.0))
     e = np.asarray(heading_deg) - (float(heading_deg[0]) + step)
     start_rudder = rudder_deg[0] if rudder_before_deg is None else rudder_before_deg
     tv = float(np.abs(np.diff(np.concatenate(([start_rudder], rudder_deg)))).sum())
     window = t >= t[-1] - SSE_WINDOW_S + 1e-9
+    duration = float(t[-1] - t[0] + 1.0 / rate_hz)
+    steady = steady_window(duration, until_settled)
     out = {
         "heading_deg": round(float(setpoint_deg), 9),  # 2.0, not 2.0000000000000027 from radians
         "step_deg": step,
-        "duration_s": float(t[-1] - t[0] + 1.0 / rate_hz),
+        "duration_s": duration,
         "settling_time_2pct_s": None,
         "settling_time_5pct_s": None,
         "settling_time_0p5pct_s": None,
         "overshoot_pct": None,
-        "steady_state_error_deg": float(np.mean(e[window])),
+        "steady_state_error_deg": float(np.mean(e[window])) if steady else None,
         "rudder_total_variation_deg": tv,
         "rudder_max_deg": float(np.max(np.abs(rudder_deg))),
         "rudder_hf_power_share": hf_power_share(rudder_deg, rate_hz),
-        "heading_error_rms_deg": float(np.sqrt(np.mean(e[window] ** 2))),
+        "heading_error_rms_deg": float(np.sqrt(np.mean(e[window] ** 2))) if steady else None,
         "rudder_rate_rms_dps": None,
         "estimate_heading_error_rms_deg": None,
     }
@@ -174,6 +190,7 @@ def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
             cols["rudder_cmd_deg"][idx], rate_hz, before,
             servo_deg=cols["rudder_deg"][idx], estimate_deg=cols["est_heading_deg"][idx],
             servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None, direction=leg.direction,
+            until_settled=leg.hold_s is None,
         )
         m["item"] = i
         m["hold_s"] = leg.hold_s

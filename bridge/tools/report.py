@@ -36,9 +36,11 @@ def _pct(share) -> str:
 
 
 LEG_NOTES = ("settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
-             "leg's last 10 s; HF share: the rudder's power above 1 Hz")
+             "leg's last 10 s ('-' for a leg held until settled, or shorter than 10 s: it has no steady part); "
+             "HF share: the rudder's power above 1 Hz")
 HOLD_NOTES = ("settle 0.5%: the last time |ψ − ψd| > 0.5 % of the step or 0.05°, whichever is larger; "
-              "hold error: RMS of ψ − ψd over the leg's last 10 s; rudder rate: RMS of the servo's rate; "
+              "hold error: RMS of ψ − ψd over the leg's last 10 s ('-' as for ss error); rudder rate: RMS of "
+              "the servo's rate; "
               "estimate error: RMS of the firmware's heading against the true one")
 
 

@@ -81,6 +81,22 @@ def test_a_turn_the_long_way_is_the_step_it_asked_for(direction, target):
     assert shortest["step_deg"] == pytest.approx(-direction * 10.0)
 
 
+def test_a_leg_without_a_steady_part_has_no_steady_state_error():
+    """A leg held until settled ends when it has settled, and one shorter than 10 s is all
+    transient: neither has a steady window, so the steady-state error and the hold error are
+    None (the tables' '-'), not the mean of its transient; the other metrics stay."""
+    psi = 2.0 * (1 - np.exp(-T))
+    settled = leg_metrics(T, psi, 2.0, np.zeros_like(T), RATE, until_settled=True)
+    assert settled["steady_state_error_deg"] is None and settled["heading_error_rms_deg"] is None
+    assert settled["settling_time_2pct_s"] == pytest.approx(math.log(50), abs=1 / RATE)
+    short = T < 9.99  # 999 samples: 9.99 s
+    m = leg_metrics(T[short], psi[short], 2.0, np.zeros(short.sum()), RATE)
+    assert m["steady_state_error_deg"] is None and m["heading_error_rms_deg"] is None
+    ten = T < 10.0 - 1e-9  # 1000 samples: 10 s, the window itself
+    m = leg_metrics(T[ten], psi[ten], 2.0, np.zeros(ten.sum()), RATE)
+    assert m["steady_state_error_deg"] == pytest.approx(float(np.mean(psi[ten] - 2.0)))
+
+
 def test_rudder_total_variation_counts_the_first_move():
     rudder = np.concatenate(([1.0, 1.0, -0.5], np.zeros(len(T) - 3)))
     m = leg_metrics(T, np.zeros_like(T), 2.0, rudder, RATE, rudder_before_deg=0.0)

@@ -104,6 +104,9 @@ def test_heading_steps_mission():
         # seeds 1-4: the filter's estimate settles after the turn's model error; 0.05° with ideal sensors)
         assert abs(legs[i]["steady_state_error_deg"]) <= 0.15, legs[i]
         assert legs[i]["overshoot_pct"] <= 5.0, legs[i]
+    # the leg held until settled (item 6) has no steady part: no steady-state or hold error
+    assert run.sim.cfg.mission.items[6].hold_s is None
+    assert legs[6]["steady_state_error_deg"] is None and legs[6]["heading_error_rms_deg"] is None
     # the 90° turns are no faster than the reference's 5°/s (slower once the speed is lower)
     assert max(abs(r) for r in run.columns["yaw_rate_dps"]) <= 5.0 * 1.1
     events = [e.text for e in run.sim.firmware.events]

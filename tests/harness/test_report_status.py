@@ -78,6 +78,26 @@ def test_a_leg_until_settled_cut_short_says_so():
     assert "warning     leg 1 cut short at 3.0 s, before it settled" in summary_lines(report)
 
 
+def test_a_leg_held_until_settled_has_no_steady_state_error_in_the_table():
+    """It ends MIS_SETTLE_S after it came within MIS_SETTLE_DEG: its last 10 s are its transient's
+    end, so the tables show '-' for ss error and hold error, and the notes say why."""
+    cfg = config.load(overrides={"plant.model": "linear", "items": [{"heading": {"heading_deg": 30}}]})
+    report = run_mission(cfg).report
+    (leg,) = report["legs"]
+    assert leg["cut_short"] is False and leg["steady_state_error_deg"] is None and leg["heading_error_rms_deg"] is None
+    lines = summary_lines(report)
+
+    def column(header_start: str, name: str) -> str:  # the leg's entry under a header, right-aligned to it
+        i = next(n for n, x in enumerate(lines) if x.startswith(header_start))
+        end = lines[i].index(name) + len(name)
+        return lines[i + 1][:end].split()[-1]
+
+    assert column("leg  heading   settle 2%", "ss error") == "-"
+    assert column("leg  heading   settle 0.5%", "hold error RMS") == "-"
+    notes = " ".join(lines)
+    assert "('-' for a leg held until settled, or shorter than 10 s: it has no steady part)" in notes
+
+
 def test_a_complete_mission_reports_as_before_with_the_new_keys():
     """`auvemu mission` always starts the mission. The paper's step ends on the tick its 60 s hold
     runs out, before the executor moves past it: complete, not cut short. The metrics are those of
