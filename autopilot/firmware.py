@@ -38,7 +38,7 @@ from autopilot.messages import (
     Received,
     ServiceReceived,
 )
-from autopilot.mission import Mission, MissionExecutor
+from autopilot.mission import Mission, MissionExecutor, item_number
 from autopilot.nodemonitor import NodeMonitor
 from autopilot.modes import MODES, Demand, ModeId
 from autopilot.params import GCS_LOSS_ACTIONS, Params
@@ -323,10 +323,11 @@ class Firmware:
         ex = self.mission_executor
         if ex is None:
             return "no mission loaded"
-        if not 0 <= index < len(ex.mission.items):
-            return f"item {index} does not exist; the mission has {len(ex.mission.items)}"
+        n = len(ex.mission.items)
+        if not 0 <= index < n:
+            return f"item {item_number(index)} (seq {index}) does not exist; the mission has {n} item{'s' * (n != 1)}"
         ex.set_current(index)
-        self.event(now_s, "info", f"Mission current item {index}")
+        self.event(now_s, "info", f"Mission current item {item_number(index)}")
         return None
 
     # ---- the control task ----------------------------------------------------------------

@@ -14,6 +14,11 @@ WPL files all convert to and from it (bridge/files/mission.py), one item for one
 
 The executor runs the mission from its current item; leaving AUTO pauses the item's clock and
 returning resumes it. At the end the vehicle holds its last heading and says so.
+
+Items are numbered for people from 1, as QGroundControl numbers them for a vehicle without a home
+item (`item_number`): the report, the plots, campaign columns (`leg3.`, `wp3.`: the leg or
+waypoint that is item 3) and STATUSTEXT say "item 3" for the third; MAVLink's messages carry the
+0-based seq (MISSION_CURRENT, MISSION_ITEM_REACHED seq 2), which is the index here.
 """
 
 from __future__ import annotations
@@ -29,6 +34,11 @@ from autopilot.guidance import LosState, los_heading, reached, wheel_over_m
 if TYPE_CHECKING:
     from autopilot.estimator import Estimate
     from autopilot.firmware import Firmware
+
+
+def item_number(index: int) -> int:
+    """The number people see for the item at this index (MAVLink's seq): counted from 1."""
+    return index + 1
 
 
 @dataclass(frozen=True)
@@ -142,7 +152,7 @@ class MissionExecutor:
         self.reached.append(self.index)
         self.reached_s[self.index] = now_s
         item = self.mission.items[self.index]
-        fw.event(now_s, "info", f"Reached item {self.index} ({type(item).__name__})")
+        fw.event(now_s, "info", f"Reached item {item_number(self.index)} ({type(item).__name__})")
         self.index += 1
         self._p = _Progress()
         self.finished = self.index >= len(self.mission.items)
@@ -192,7 +202,8 @@ class MissionExecutor:
                     if not settled and elapsed < p["MIS_SETTLE_MAX"] - 1e-9:
                         return item.heading_rad
                     if not settled:
-                        fw.event(now_s, "warning", f"Item {self.index}: not settled in {p['MIS_SETTLE_MAX']:g} s, "
+                        fw.event(now_s, "warning", f"Item {item_number(self.index)}: not settled in "
+                                                   f"{p['MIS_SETTLE_MAX']:g} s, "
                                                    "going on")
             elif isinstance(item, Waypoint):
                 turn_rate = math.radians(p["GUID_TURN_RATE"]) * min(1.0, fw.speed_ratio)
@@ -212,7 +223,7 @@ class MissionExecutor:
             elif isinstance(item, SpeedChange) and item.speed_mps is not None:
                 why = fw.set_speed(item.speed_mps, now_s)
                 if why:
-                    fw.event(now_s, "warning", f"Item {self.index}: {why}")
+                    fw.event(now_s, "warning", f"Item {item_number(self.index)}: {why}")
             elif isinstance(item, Hold):
                 if pr.hold_heading_rad is None:
                     pr.hold_heading_rad = est.psi if self.last_heading_rad is None else self.last_heading_rad
@@ -228,4 +239,4 @@ class MissionExecutor:
         return self.last_heading_rad
 
 
-__all__ = ["HeadingLeg", "Hold", "Mission", "MissionExecutor", "MissionItem", "SpeedChange", "Waypoint"]
+__all__ = ["HeadingLeg", "Hold", "Mission", "MissionExecutor", "MissionItem", "SpeedChange", "Waypoint", "item_number"]

@@ -44,7 +44,7 @@ from pathlib import Path
 from statistics import NormalDist
 from typing import Any, Iterator, Mapping, Sequence
 
-from autopilot.mission import HeadingLeg, Waypoint
+from autopilot.mission import HeadingLeg, Waypoint, item_number
 from autopilot.params import BY_YAML, ParamDef
 from bridge.files import config
 from bridge.files.config import ITEM_SCHEMAS, EVENT_SCHEMAS, SCHEMA, ConfigError, Leaf, _show, _unknown
@@ -117,7 +117,7 @@ _ITEM_PATH = re.compile(r"^(items|events)\[(\d+)\]\.(.+)$")
 class Criterion:
     text: str
     metric: str  # the metric's name (settling_time_2pct_s)
-    scope: str | None  # "leg2", "wp1", or None: every leg (or waypoint)
+    scope: str | None  # "leg2", "wp1" (the leg or waypoint that is item 2, 1), or None: every leg (or waypoint)
     family: str  # "leg" or "wp"
     op: str
     threshold: float
@@ -197,14 +197,15 @@ class Axis:
 @dataclass(frozen=True)
 class Base:
     """A base mission: its name, its stand-alone mapping (with the campaign's `set:`), where it came
-    from, and what its report holds (its heading legs and waypoints)."""
+    from, and what its report holds: the numbers of its heading legs' and its waypoints' items
+    (autopilot.mission.item_number), which name their columns (leg3., wp4.)."""
 
     name: str
     mapping: dict = field(repr=False)
     source: str
     digest: str  # sha256 of the mission's canonical JSON and of its file's content
-    legs: int
-    waypoints: int
+    legs: tuple[int, ...]
+    waypoints: tuple[int, ...]
     params: Mapping[str, Any] = field(repr=False, compare=False)  # every parameter's value, for scale:
 
 
@@ -242,12 +243,14 @@ class Campaign:
         return [a for a in self.axes if a.random]
 
     @property
-    def legs(self) -> int:
-        return max(b.legs for b in self.bases)
+    def legs(self) -> tuple[int, ...]:
+        """The item numbers that are a heading leg in any base mission (their columns legN.)."""
+        return item_numbers(b.legs for b in self.bases)
 
     @property
-    def waypoints(self) -> int:
-        return max(b.waypoints for b in self.bases)
+    def waypoints(self) -> tuple[int, ...]:
+        """The item numbers that are a waypoint in any base mission (their columns wpN.)."""
+        return item_numbers(b.waypoints for b in self.bases)
 
     @property
     def size(self) -> int:
@@ -351,8 +354,8 @@ def check(data: dict, source: str, base_dir: Path, metrics: Mapping[str, Sequenc
     c = Campaign(source=source, name=name, description=values["description"], bases=bases, set=fixed, axes=axes,
                  samples=values["samples"], seed=values["seed"], sampling=values["sampling"],
                  timeout_s=values["timeout_s"], worst=values["worst"],
-                 criteria=parse_criteria(data.get("require", []), source, metrics, max(b.legs for b in bases),
-                                         max(b.waypoints for b in bases)),
+                 criteria=parse_criteria(data.get("require", []), source, metrics,
+                                         item_numbers(b.legs for b in bases), item_numbers(b.waypoints for b in bases)),
                  spec={k: v for k, v in data.items() if k != "mission"})
     where = "--samples" if samples is not None else f"{source}: samples"
     if c.random_axes and c.samples is None:
@@ -426,8 +429,8 @@ def _base(layers: list, content: bytes, source: str, where: str, fixed: dict, na
         cfg = config.assemble([config.check_layer(mapping, f"{source}: set")])
     except ConfigError as e:
         raise ConfigError(f"{e} (mission {cfg.name!r} with the campaign's set:)") from None
-    legs = sum(isinstance(i, HeadingLeg) for i in cfg.mission.items)
-    waypoints = sum(isinstance(i, Waypoint) for i in cfg.mission.items)
+    legs = tuple(item_number(i) for i, item in enumerate(cfg.mission.items) if isinstance(item, HeadingLeg))
+    waypoints = tuple(item_number(i) for i, item in enumerate(cfg.mission.items) if isinstance(item, Waypoint))
     digest = _digest({"mission": mapping, "file": hashlib.sha256(content).hexdigest()})
     return Base(mapping["name"], mapping, source, digest, legs, waypoints, dict(cfg.params))
 
@@ -754,9 +757,15 @@ def _inverse_of(kind: str, spec: Any, u: float, integer: bool = False) -> Any:
 # ---- require ------------------------------------------------------------------------------------
 
 
-def parse_criteria(data: Any, source: str, metrics: Mapping[str, Sequence[str]], legs: int,
-                   waypoints: int) -> list[Criterion]:
-    """`require:` as Criterion objects; `legs` and `waypoints`: the most any base mission has."""
+def item_numbers(per_base) -> tuple[int, ...]:
+    """The item numbers of a kind (heading legs, waypoints) in any of the base missions, in order."""
+    return tuple(sorted({n for numbers in per_base for n in numbers}))
+
+
+def parse_criteria(data: Any, source: str, metrics: Mapping[str, Sequence[str]], legs: Sequence[int],
+                   waypoints: Sequence[int]) -> list[Criterion]:
+    """`require:` as Criterion objects; `legs` and `waypoints`: the item numbers that are a heading
+    leg, a waypoint, in any base mission (a scope leg3 names the heading leg that is item 3)."""
     if not isinstance(data, list):
         raise ConfigError(f"{source}: require: {_show(data)} is not allowed; expected a list of criteria such as "
                           "'settling_time_2pct_s <= 14' or 'p95(rudder_total_variation_deg) <= 9'")
@@ -784,16 +793,18 @@ def parse_criteria(data: Any, source: str, metrics: Mapping[str, Sequence[str]],
                               + ", ".join(k for _, k in known))
         family = families[0]
         what = "heading legs" if family == "leg" else "waypoints"
-        count = legs if family == "leg" else waypoints
+        numbers = legs if family == "leg" else waypoints
         if scope:
             sfam, n = re.match(r"(leg|wp)(\d+)", scope).groups()
             if sfam != family:
                 raise ConfigError(f"{source}: {where}: {_show(text)}: {name} is a metric of {what}; expected "
                                   f"{family}N.{name}")
-            if not 1 <= int(n) <= count:
-                raise ConfigError(f"{source}: {where}: {_show(text)}: {scope}: the missions have {count} {what}; "
-                                  f"expected {family}1 to {family}{count}")
-        if not count:
+            if numbers and int(n) not in numbers:
+                kind = "heading leg" if family == "leg" else "waypoint"
+                raise ConfigError(f"{source}: {where}: {_show(text)}: {scope}: item {int(n)} is no mission's {kind} "
+                                  f"(N is the item's number); expected one of "
+                                  + ", ".join(f"{family}{k}" for k in numbers))
+        if not numbers:
             raise ConfigError(f"{source}: {where}: {_show(text)}: {name} is a metric of {what}, and the missions have "
                               f"none")
         agg = m.group("agg")

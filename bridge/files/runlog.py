@@ -1,6 +1,7 @@
 """The full-rate run log (`run.csv`, `auvemu mission --log`): one row per control tick, the
 columns of LOG_COLUMNS, floats in repr form so that the same mission and seed give a
-byte-identical file."""
+byte-identical file. `item` is the number of the mission item being run (from 1, as every report
+numbers items), 0 when no mission runs (not in AUTO, or disarmed)."""
 
 from __future__ import annotations
 

@@ -61,9 +61,10 @@ WAYPOINT_KEYS = (
 )
 
 
-# what a report says besides the metrics of a leg: its hold (None: until settled), how long its clock
-# ran (its time in AUTO), and whether the end of the run cut it short (mission_status)
-LEG_STATUS_KEYS = ("hold_s", "elapsed_s", "cut_short")
+# what a report says besides the metrics of a leg: its item's number (autopilot.mission.item_number),
+# its hold (None: until settled), how long its clock ran (its time in AUTO), and whether the end of the
+# run cut it short (mission_status)
+LEG_STATUS_KEYS = ("item", "hold_s", "elapsed_s", "cut_short")
 
 
 def leg_json(m: dict) -> dict:
@@ -173,15 +174,17 @@ ON_LINE_COURSE_DEG = 10.0  # ... with its course over ground within this of the 
 
 
 def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
-    """Heading-leg metrics from a run's log columns, for the mission's HeadingLeg items."""
-    from autopilot.mission import HeadingLeg
+    """Heading-leg metrics from a run's log columns, for the mission's HeadingLeg items; each
+    says its `item`, the item's number (autopilot.mission.item_number), as the log's item column
+    does."""
+    from autopilot.mission import HeadingLeg, item_number
 
     item = cols["item"]
     out = []
     for i, leg in enumerate(items):
         if not isinstance(leg, HeadingLeg):
             continue
-        idx = np.nonzero(item == i)[0]
+        idx = np.nonzero(item == item_number(i))[0]
         if len(idx) == 0:
             continue
         before = rudder_before(cols, idx[0])
@@ -192,41 +195,42 @@ def mission_legs(cols: dict, rate_hz: float, items) -> list[dict]:
             servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None, direction=leg.direction,
             until_settled=leg.hold_s is None,
         )
-        m["item"] = i
+        m["item"] = item_number(i)
         m["hold_s"] = leg.hold_s
         m["elapsed_s"] = len(idx) / rate_hz  # the leg's clock runs in AUTO only, one row a tick
         out.append(m)
     return out
 
 
-def _item_ran_s(cols: dict, rate_hz: float, i: int) -> float:
-    return int(np.count_nonzero(cols["item"] == i)) / rate_hz
+def _item_ran_s(cols: dict, rate_hz: float, number: int) -> float:
+    return int(np.count_nonzero(cols["item"] == number)) / rate_hz
 
 
 def mission_status(cols: dict, rate_hz: float, executor, legs: list[dict], waypoints: list[dict]) -> dict:
-    """Whether the mission started (AUTO entered, armed: the log's item column is the mission's
-    item then, -1 otherwise) and completed, and for each leg (from `mission_legs`) and waypoint
+    """Whether the mission started (AUTO entered, armed: the log's item column is the number of
+    the mission's item then, 0 otherwise) and completed, and for each leg (from `mission_legs`) and waypoint
     (from `waypoint_metrics`, in place) whether the end of the run cut it short: it began and was
     neither left for the next item nor, for a timed item, ran its whole hold (a timed mission's
     run ends on the tick its last hold runs out, before the executor moves past it)."""
-    started = bool(len(cols["item"]) and np.any(cols["item"] >= 0))
+    started = bool(len(cols["item"]) and np.any(cols["item"] > 0))
     if executor is None:  # no items: nothing to complete once it started
         return {"mission_started": started, "mission_completed": started}
     items = executor.mission.items
     tick = 0.5 / rate_hz
 
-    def cut_short(i: int) -> bool:
+    def cut_short(number: int) -> bool:
+        i = number - 1  # the executor's index
         if i in executor.reached_s or i not in executor.started_s:
             return False
         hold = getattr(items[i], "hold_s", None) if i < len(items) else None
-        return hold is None or _item_ran_s(cols, rate_hz, i) < hold - tick
+        return hold is None or _item_ran_s(cols, rate_hz, number) < hold - tick
 
     for m in legs:
         m["cut_short"] = cut_short(m["item"])
     for w in waypoints:
         w["cut_short"] = cut_short(w["item"])
     done = executor.finished or (executor.index == len(items) - 1 and executor.index in executor.started_s
-                                 and not cut_short(executor.index))
+                                 and not cut_short(executor.index + 1))
     return {"mission_started": started, "mission_completed": started and done}
 
 
@@ -237,7 +241,7 @@ def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
     ground within ON_LINE_COURSE_DEG of its direction: a leg that starts from where the vehicle is
     begins on its line, but not yet along it), and the time to reach."""
     from autopilot.guidance import cross_track
-    from autopilot.mission import Waypoint
+    from autopilot.mission import Waypoint, item_number
 
     if executor is None:
         return []
@@ -247,12 +251,12 @@ def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
             continue
         north, east = wp.position(frame)
         entry = {
-            "item": i, "north_m": north, "east_m": east, "radius_m": wp.radius_m, "reached": i in executor.reached_s,
+            "item": item_number(i), "north_m": north, "east_m": east, "radius_m": wp.radius_m, "reached": i in executor.reached_s,
             "time_to_reach_s": None, "cross_track_error_rms_m": None, "cross_track_error_max_m": None,
             "cross_track_error_rms_on_line_m": None,
         }
         path = executor.paths.get(i)
-        idx = np.nonzero(cols["item"] == i)[0]
+        idx = np.nonzero(cols["item"] == item_number(i))[0]
         if path is not None and len(idx):
             y = np.array([cross_track(path.start, path.end, n, e)[1]
                           for n, e in zip(cols["north_m"][idx], cols["east_m"][idx])])
@@ -285,8 +289,8 @@ def null_diverged(cols: dict, rate_hz: float, divergence: dict | None, legs: lis
     since = divergence["t_s"] - 1.0 / rate_hz - 1e-9
     t = cols["t_s"]
 
-    def reached_it(i: int) -> bool:
-        rows = t[cols["item"] == i]
+    def reached_it(number: int) -> bool:
+        rows = t[cols["item"] == number]
         return bool(len(rows)) and float(rows[-1]) >= since
 
     for m in legs:

@@ -33,6 +33,7 @@ from autopilot.messages import (
     RawCommand,
     ServiceReceived,
 )
+from autopilot.mission import item_number
 from autopilot.modes import ModeId
 from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
@@ -356,7 +357,7 @@ class Simulation:
             now_s, math.degrees(psi), math.degrees(sp_unwrapped), math.degrees(ref_unwrapped), s.v,
             math.degrees(s.r), s.u, math.degrees(st.rudder_cmd_rad), math.degrees(s.rudder), st.s, st.s_c,
             s.north_m, s.east_m, s.prop, int(st.mode), int(st.armed),
-            st.mission_index if st.mode == ModeId.AUTO and st.armed else -1,
+            item_number(st.mission_index) if st.mode == ModeId.AUTO and st.armed else 0,
             *_estimate_columns(st.est),
         ))
 

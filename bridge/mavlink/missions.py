@@ -30,7 +30,7 @@ import math
 import struct
 from dataclasses import dataclass, field
 
-from autopilot.mission import Mission
+from autopilot.mission import Mission, item_number
 from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.links import Channel
 from bridge.files.mission import FRAME_LOCAL_NED, ItemError, RawItem, from_item, mission_items, reach_problem
@@ -195,7 +195,8 @@ class MissionService:
         if msg.seq != expected:
             up.strikes += 1
             if up.strikes > MAX_RETRIES:
-                self._abort(up, M.MAV_MISSION_INVALID_SEQUENCE, f"item {msg.seq} sent when {expected} was asked for")
+                self._abort(up, M.MAV_MISSION_INVALID_SEQUENCE, f"seq {msg.seq} sent when seq {expected} was asked "
+                                                                 "for")
             else:
                 self._request(up)
             return
@@ -203,11 +204,11 @@ class MissionService:
         try:
             item = from_item(raw, float32=True)  # params were float32 on the wire
         except ItemError as e:
-            self._abort(up, e.result, f"item {msg.seq}: {e}")
+            self._abort(up, e.result, f"item {item_number(msg.seq)}: {e}")
             return
         far = reach_problem(item, self.v.frame)  # planned about another home: thousands of km away
         if far:
-            self._abort(up, M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: waypoint {far}")
+            self._abort(up, M.MAV_MISSION_INVALID_PARAM5_X, f"item {item_number(msg.seq)}: waypoint {far}")
             return
         up.items.append(item)
         up.raws.append(raw)
@@ -233,7 +234,7 @@ class MissionService:
         if up is not None and now_s - up.asked_s >= ITEM_TIMEOUT_S - 1e-9:
             if up.channel.closed or up.retries >= MAX_RETRIES:
                 self.upload = None
-                self.v.statustext("warning", f"Mission upload timed out at item {len(up.items)} of {up.count}; "
+                self.v.statustext("warning", f"Mission upload timed out at item {item_number(len(up.items))} of {up.count}; "
                                              "the previous mission is kept")
                 if not up.channel.closed:
                     self.ack(up.channel, up.peer, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
@@ -296,6 +297,6 @@ class MissionService:
         why = self.set_current(msg.seq)
         if why:
             self.refused += 1
-            self.v.statustext("warning", f"MISSION_SET_CURRENT {msg.seq} refused: {why}")
+            self.v.statustext("warning", f"MISSION_SET_CURRENT seq {msg.seq} refused: {why}")
             self._last_current = None  # the answer: MISSION_CURRENT, the current item unchanged
         self.transmit(now_s)

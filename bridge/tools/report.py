@@ -35,7 +35,7 @@ def _pct(share) -> str:
     return "-" if share is None else f"{100 * share:.2f} %"
 
 
-LEG_NOTES = ("settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
+LEG_NOTES = ("item: the mission item's number, from 1 (MAVLink's seq + 1); settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
              "leg's last 10 s ('-' for a leg held until settled, or shorter than 10 s: it has no steady part); "
              "HF share: the rudder's power above 1 Hz")
 HOLD_NOTES = ("settle 0.5%: the last time |ψ − ψd| > 0.5 % of the step or 0.05°, whichever is larger; "
@@ -66,14 +66,15 @@ def warning_lines(report: dict) -> list[str]:
         out.append(NEVER_STARTED)
     elif report.get("mission_completed") is False:
         out.append(f"mission not completed: the run ended at {report['sim_time_s']:.1f} s, before its last item was done")
-    for i, m in enumerate(report["legs"], 1):
+    for m in report["legs"]:
         if m.get("cut_short"):
             hold = m.get("hold_s")
-            out.append(f"leg {i} cut short at {m['elapsed_s']:.1f} s of its {hold:g} s hold" if hold is not None
-                       else f"leg {i} cut short at {m['elapsed_s']:.1f} s, before it settled")
+            out.append(f"item {m['item']} (heading) cut short at {m['elapsed_s']:.1f} s of its {hold:g} s hold"
+                       if hold is not None else
+                       f"item {m['item']} (heading) cut short at {m['elapsed_s']:.1f} s, before it settled")
     for w in report.get("waypoints") or []:
         if w.get("cut_short"):
-            out.append(f"waypoint item {w['item']} cut short: not reached when the run ended")
+            out.append(f"item {w['item']} (waypoint) cut short: not reached when the run ended")
     return [f"warning     {line}" for line in out]
 
 
@@ -88,13 +89,13 @@ def summary_lines(report: dict) -> list[str]:
         f"time        {report['sim_time_s']:.1f} s simulated in {report['wall_time_s']:.2f} s ({rt:,.0f}× real time)",
         *warning_lines(report),
         "",
-        "leg  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
+        "item  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
     ]
-    for i, m in enumerate(report["legs"], 1):
+    for m in report["legs"]:
         # a leg without a step (overshoot None) has no relative metrics: "-", not "never"
         fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
         lines.append(
-            f"{i:>3}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
+            f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
             f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {fmt(m['overshoot_pct'], ' %', 2):>9}  "
             f"{_signed_opt(m['steady_state_error_deg'], 4):>9}  {_opt(m['rudder_total_variation_deg'], 2, '°'):>9}  "
             f"{_opt(m['rudder_max_deg'], 2, '°'):>10}  {_pct(m['rudder_hf_power_share']):>8}"
@@ -102,10 +103,10 @@ def summary_lines(report: dict) -> list[str]:
     if not report["legs"]:
         lines.append("  (no heading legs)")
     else:
-        lines += ["", "leg  heading   settle 0.5%  hold error RMS  rudder rate RMS  estimate error RMS"]
-        for i, m in enumerate(report["legs"], 1):
+        lines += ["", "item  heading   settle 0.5%  hold error RMS  rudder rate RMS  estimate error RMS"]
+        for m in report["legs"]:
             fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{i:>3}  {m['heading_deg']:>6.1f}°  {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11}  "
+            lines.append(f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11}  "
                          f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>14}  "
                          f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>15}  "
                          f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>18}")
@@ -130,25 +131,25 @@ def compare_lines(runs, sensors: str = "mission") -> list[str]:
     rep = first.report
     nav = {"mission": "the mission's", "ideal": "ideal", "realistic": "the NPS AUV II's realistic"}[sensors]
     lines = [f"mission {rep['mission']} on {rep['plant']}, {rep['loop']['rate_hz']} Hz, {nav} navigation sensors"]
-    for i, m in enumerate(first.legs, 1):
+    for m in first.legs:
         step = m.get("step_deg")
-        lines.append(f"leg {i}: to {m['heading_deg']:.1f}°" + ("" if step is None else f" (a {step:+.1f}° step)"))
+        lines.append(f"item {m['item']}: to {m['heading_deg']:.1f}°" + ("" if step is None else f" (a {step:+.1f}° step)"))
     lines += ["(sign): the law as printed, switching on sign(s); (sat): with a boundary layer, sat(s/Φ)", "",
-              f"{'controller':<19} {'leg':>3} {'settle 2%':>9} {'settle 5%':>9} {'overshoot':>9} {'ss error':>9} "
+              f"{'controller':<19} {'item':>4} {'settle 2%':>9} {'settle 5%':>9} {'overshoot':>9} {'ss error':>9} "
               f"{'rudder TV':>11} {'rudder max':>10} {'HF share':>8}"]
     for r in runs:
-        for i, m in enumerate(r.report["legs"], 1):
+        for m in r.report["legs"]:
             fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{r.report['controller']:<19} {i:>3} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
+            lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
                          f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
                          f"{_signed_opt(m['steady_state_error_deg'], 4):>9} {_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
                          f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
-    lines += ["", f"{'controller':<19} {'leg':>3} {'settle 0.5%':>11} {'hold error RMS':>15} {'rudder rate RMS':>16} "
+    lines += ["", f"{'controller':<19} {'item':>4} {'settle 0.5%':>11} {'hold error RMS':>15} {'rudder rate RMS':>16} "
                   f"{'estimate error RMS':>19}"]
     for r in runs:
-        for i, m in enumerate(r.report["legs"], 1):
+        for m in r.report["legs"]:
             fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{r.report['controller']:<19} {i:>3} {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
+            lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
                          f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
                          f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
                          f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")

@@ -94,7 +94,8 @@ def error(tmp_yaml, text: str) -> str:
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: ['p150(overshoot_pct) <= 2']\n",
      "require[0]: 'p150(overshoot_pct) <= 2': p150: expected a percentile p0 to p100"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: ['leg2.overshoot_pct <= 2']\n",
-     "require[0]: 'leg2.overshoot_pct <= 2': leg2: the missions have 1 heading legs; expected leg1 to leg1"),
+     "require[0]: 'leg2.overshoot_pct <= 2': leg2: item 2 is no mission's heading leg (N is the item's number); "
+     "expected one of leg1"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: ['reached >= 1']\n",
      "require[0]: 'reached >= 1': reached is a metric of waypoints, and the missions have none"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nrequire: settling_time_2pct_s <= 14\n",
@@ -293,13 +294,31 @@ def test_the_shipped_campaigns_load(name):
 
 def test_criteria_parse():
     (a, b, d) = C.parse_criteria(["abs(leg1.steady_state_error_deg) < 0.01", "p95(rudder_max_deg)>=1e-3",
-                                  "median(abs(overshoot_pct)) <= 2"], "f", METRICS, 1, 0)
+                                  "median(abs(overshoot_pct)) <= 2"], "f", METRICS, (1,), ())
     assert (a.metric, a.scope, a.absolute, a.op, a.threshold, a.per_run) == ("steady_state_error_deg", "leg1", True,
                                                                              "<", 0.01, True)
     assert (b.aggregate, b.quantile, b.op, b.threshold, b.worse_is_higher) == ("p95", 0.95, ">=", 1e-3, False)
     assert (d.aggregate, d.quantile, d.absolute) == ("median", 0.5, True)
-    assert a.holds(0.0) and not a.holds(0.01) and not C.parse_criteria(["overshoot_pct <= 1"], "f", METRICS, 1, 0)[
+    assert a.holds(0.0) and not a.holds(0.01) and not C.parse_criteria(["overshoot_pct <= 1"], "f", METRICS, (1,), ())[
         0].holds(math.inf)
+
+
+def test_leg_and_waypoint_columns_are_named_by_the_item_number(tmp_yaml):
+    """box_loop's waypoints are items 1, 2, 4 and 7, its heading leg item 8: its columns are wp1.,
+    wp2., wp4., wp7. and leg8., as the report, the plots and STATUSTEXT number them; wp3. (the
+    speed change) is refused with the numbers there are."""
+    from bridge.tools.campaign.results import columns
+
+    c = C.load(tmp_yaml("mission: box_loop\nrequire: ['wp4.reached >= 1', 'leg8.overshoot_pct <= 5']\n"), METRICS)
+    assert (c.waypoints, c.legs) == ((1, 2, 4, 7), (8,))
+    names = [name for name, _ in columns(c)]
+    assert [n.split(".")[0] for n in names if n.endswith(".reached")] == ["wp1", "wp2", "wp4", "wp7"]
+    assert "leg8.settling_time_0p5pct_s" in names and not any(n.startswith("leg1.") for n in names)
+    assert [(x.scope, x.metric) for x in c.criteria] == [("wp4", "reached"), ("leg8", "overshoot_pct")]
+    with pytest.raises(ConfigError) as e:
+        C.load(tmp_yaml("mission: box_loop\nrequire: ['wp3.reached >= 1']\n"), METRICS)
+    assert str(e.value).endswith("require[0]: 'wp3.reached >= 1': wp3: item 3 is no mission's waypoint (N is the "
+                                 "item's number); expected one of wp1, wp2, wp4, wp7")
 
 
 def test_items_and_events_are_varied_by_their_index(tmp_yaml):

@@ -24,7 +24,7 @@ from bridge.mavlink.dialect import mavlink as M
 from conftest import MISSIONS, ROOT, FakeWall
 
 FLEETS = ROOT / "config" / "fleets"
-SURVEY_LINES = (0, 2, 4, 6)  # the lawnmower's 250 m lines (tests/harness/test_missions.py)
+SURVEY_LINES = (1, 3, 5, 7)  # the lawnmower's 250 m lines, by item number (tests/harness/test_missions.py)
 
 
 def fleet(n: int = 3, **kw) -> Fleet:

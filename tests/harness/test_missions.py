@@ -14,7 +14,7 @@ from bridge.harness.runner import run_mission
 from bridge.harness.sim import Simulation
 from conftest import IDEAL_NAV, MISSIONS
 
-SURVEY_LINES = (0, 2, 4, 6)  # the lawnmower's 250 m lines; 1, 3, 5 are the 60 m crossings between them
+SURVEY_LINES = (1, 3, 5, 7)  # the lawnmower's 250 m lines (item numbers); 2, 4, 6 are the 60 m crossings
 
 
 def waypoints(run) -> dict[int, dict]:
@@ -88,7 +88,7 @@ def test_integral_los_removes_the_offset_on_a_long_line():
     def first_line(**ov):
         run = run_mission(config.load(mission=MISSIONS / "lawnmower.yaml", overrides={
             "autopilot.guidance.crab_compensation": "off", **ov}))
-        return waypoints(run)[0]["cross_track_error_rms_on_line_m"]
+        return waypoints(run)[1]["cross_track_error_rms_on_line_m"]
 
     plain, ilos = first_line(), first_line(**{"autopilot.guidance.integral_gain": 0.8})
     assert ilos < 0.5 * plain
@@ -97,16 +97,16 @@ def test_integral_los_removes_the_offset_on_a_long_line():
 def test_heading_steps_mission():
     run = run_mission(config.load(mission=MISSIONS / "heading_steps.yaml"))
     legs = {m["item"]: m for m in run.legs}
-    timed = [i for i, item in enumerate(run.sim.cfg.mission.items) if isinstance(item, HeadingLeg) and item.hold_s]
+    timed = [i + 1 for i, item in enumerate(run.sim.cfg.mission.items) if isinstance(item, HeadingLeg) and item.hold_s]
     for i in timed:
         assert legs[i]["settling_time_2pct_s"] is not None, legs[i]
         # the vehicle's realistic sensors: the legs after the 90° turns end up to 0.12° off (measured,
         # seeds 1-4: the filter's estimate settles after the turn's model error; 0.05° with ideal sensors)
         assert abs(legs[i]["steady_state_error_deg"]) <= 0.15, legs[i]
         assert legs[i]["overshoot_pct"] <= 5.0, legs[i]
-    # the leg held until settled (item 6) has no steady part: no steady-state or hold error
+    # the leg held until settled (item 7) has no steady part: no steady-state or hold error
     assert run.sim.cfg.mission.items[6].hold_s is None
-    assert legs[6]["steady_state_error_deg"] is None and legs[6]["heading_error_rms_deg"] is None
+    assert legs[7]["steady_state_error_deg"] is None and legs[7]["heading_error_rms_deg"] is None
     # the 90° turns are no faster than the reference's 5°/s (slower once the speed is lower)
     assert max(abs(r) for r in run.columns["yaw_rate_dps"]) <= 5.0 * 1.1
     events = [e.text for e in run.sim.firmware.events]
@@ -205,7 +205,7 @@ def test_a_leg_that_turns_the_long_way_is_measured_and_logged_as_that_turn():
     (leg,) = run.legs
     assert leg["step_deg"] == pytest.approx(350.0)
     assert leg["overshoot_pct"] < 1.0 and leg["settling_time_2pct_s"] < 100.0
-    sp = run.columns["setpoint_deg"][run.columns["item"] == 0]
+    sp = run.columns["setpoint_deg"][run.columns["item"] == 1]
     assert len(sp) == 6000 and set(sp) == {350.0}
     assert max(run.columns["heading_deg"]) == pytest.approx(350.0, abs=1.0)  # it did turn all the way
 
@@ -216,7 +216,7 @@ def test_set_current_item():
     assert sim.firmware.set_mission_current(1, 5) is None
     sim.scheduler.run(until_s=40)
     assert math.degrees(sim.board.state.psi) == pytest.approx(-30.0, abs=0.5)
-    assert sim.firmware.set_mission_current(5, 40) == "item 5 does not exist; the mission has 2"
+    assert sim.firmware.set_mission_current(5, 40) == "item 6 (seq 5) does not exist; the mission has 2 items"
 
 
 def test_a_mission_report_has_waypoints_in_json(tmp_path):
@@ -254,7 +254,7 @@ def test_box_loop_mission():
     (the last side starts after a hold, from where the vehicle is), and it completes."""
     run = run_mission(config.load(mission=MISSIONS / "box_loop.yaml"))
     wps = waypoints(run)
-    assert run.finished and sorted(wps) == [0, 1, 3, 6] and all(w["reached"] for w in wps.values())
+    assert run.finished and sorted(wps) == [1, 2, 4, 7] and all(w["reached"] for w in wps.values())
     assert all(w["cross_track_error_rms_on_line_m"] <= 1.0 for w in wps.values()), wps
     events = [e.text for e in run.sim.firmware.events]
     assert "Speed 1.40 m/s" in events and "Speed 1.80 m/s" in events

@@ -52,10 +52,10 @@ def test_a_run_that_ends_inside_a_hold_says_the_leg_was_cut_short():
     assert leg["cut_short"] is True and leg["hold_s"] == 60.0 and leg["elapsed_s"] == pytest.approx(20.0)
     assert leg["settling_time_2pct_s"] is not None  # it did settle: the metrics stay, the flag says what they cover
     lines = summary_lines(report)
-    assert "warning     leg 1 cut short at 20.0 s of its 60 s hold" in lines
+    assert "warning     item 1 (heading) cut short at 20.0 s of its 60 s hold" in lines
     assert "warning     mission not completed: the run ended at 20.0 s, before its last item was done" in lines
     text = auvemu(*RUN, "--mission", PAPER_STEP, "--start", "--duration", "20").stdout
-    assert "warning     leg 1 cut short at 20.0 s of its 60 s hold\n" in text
+    assert "warning     item 1 (heading) cut short at 20.0 s of its 60 s hold\n" in text
 
 
 def test_a_mission_cut_by_max_duration_marks_the_waypoint_in_progress():
@@ -66,7 +66,7 @@ def test_a_mission_cut_by_max_duration_marks_the_waypoint_in_progress():
     assert [w["cut_short"] for w in wps] == [True] + [False] * 6  # the first line is 250 m: not done in 100 s
     assert not wps[0]["reached"]
     assert run.report["mission_completed"] is False
-    assert "warning     waypoint item 0 cut short: not reached when the run ended" in summary_lines(run.report)
+    assert "warning     item 1 (waypoint) cut short: not reached when the run ended" in summary_lines(run.report)
 
 
 def test_a_leg_until_settled_cut_short_says_so():
@@ -75,7 +75,7 @@ def test_a_leg_until_settled_cut_short_says_so():
     report = run_mission(cfg).report
     (leg,) = report["legs"]
     assert leg["cut_short"] is True and leg["hold_s"] is None and leg["elapsed_s"] == pytest.approx(3.0)
-    assert "warning     leg 1 cut short at 3.0 s, before it settled" in summary_lines(report)
+    assert "warning     item 1 (heading) cut short at 3.0 s, before it settled" in summary_lines(report)
 
 
 def test_a_leg_held_until_settled_has_no_steady_state_error_in_the_table():
@@ -92,8 +92,8 @@ def test_a_leg_held_until_settled_has_no_steady_state_error_in_the_table():
         end = lines[i].index(name) + len(name)
         return lines[i + 1][:end].split()[-1]
 
-    assert column("leg  heading   settle 2%", "ss error") == "-"
-    assert column("leg  heading   settle 0.5%", "hold error RMS") == "-"
+    assert column("item  heading   settle 2%", "ss error") == "-"
+    assert column("item  heading   settle 0.5%", "hold error RMS") == "-"
     notes = " ".join(lines)
     assert "('-' for a leg held until settled, or shorter than 10 s: it has no steady part)" in notes
 

@@ -174,6 +174,9 @@ def test_auto_runs_the_mission_with_current_and_reached(vehicle):
     c.step(65.0)
     reached = [m.seq for m in c.messages("MISSION_ITEM_REACHED")]
     assert reached == [0, 1]
+    # one numbering for people: STATUSTEXT says the item's number, seq + 1 (docs/missions.md, "Item numbers")
+    assert [t for t in c.texts() if t.startswith("Reached item")] == ["Reached item 1 (HeadingLeg)",
+                                                                      "Reached item 2 (HeadingLeg)"]
     currents = c.messages("MISSION_CURRENT")
     assert len(currents) >= 60  # 1 Hz, plus one on each change
     assert [m.seq for m in currents][0] == 0 and currents[-1].seq == 1
@@ -207,7 +210,8 @@ def test_a_refused_set_current_answers_with_mission_current_unchanged(vehicle):
     answer = c.wait("MISSION_CURRENT", timeout_s=0.2)
     assert answer is not None and (answer.seq, answer.total) == (1, 3)
     assert emu.firmware.mission_executor.index == 1
-    assert any("MISSION_SET_CURRENT 9 refused: item 9 does not exist" in t for t in c.texts())
+    assert any("MISSION_SET_CURRENT seq 9 refused: item 10 (seq 9) does not exist; the mission has 3 items" in t
+               for t in c.texts())
 
 
 def test_mission_current_goes_out_when_its_state_changes(vehicle):
@@ -327,7 +331,7 @@ def test_a_wrong_item_count_times_out_and_keeps_the_old_mission(vehicle):
     assert asked.count(3) == 1 + 5  # the first request and MAX_RETRIES re-requests, 1.5 s apart
     assert ack.type == M.MAV_MISSION_OPERATION_CANCELLED
     assert items_of(emu) == old
-    assert any("timed out at item 3 of 5" in t for t in c.texts())
+    assert any("timed out at item 4 of 5" in t for t in c.texts())  # seq 3 is item 4
 
 
 def test_out_of_order_items_are_asked_for_again_then_refused(vehicle):
@@ -431,7 +435,7 @@ def test_a_waypoint_planned_about_another_home_is_refused_and_the_old_mission_ke
     assert ack.type == M.MAV_MISSION_INVALID_PARAM5_X
     assert items_of(emu) == before
     (text,) = [t for t in c.texts() if t.startswith("Mission upload refused")]
-    assert "item 0: waypoint 10.0009, 20 is 13,006 km from home 36.803, -121.88; expected within 200 km" in text
+    assert "item 1: waypoint 10.0009, 20 is 13,006 km from home 36.803, -121.88; expected within 200 km" in text
     near = dict(far, x=int(36.81 * 1e7), y=int(-121.87 * 1e7))
     assert upload(c, [near]).type == M.MAV_MISSION_ACCEPTED
 

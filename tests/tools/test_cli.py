@@ -18,7 +18,7 @@ LEG_KEYS = {
     "steady_state_error_deg",
     "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
-    "hold_s", "elapsed_s", "cut_short",  # what the run did with the leg (tests/harness/test_report_status.py)
+    "item", "hold_s", "elapsed_s", "cut_short",  # which item it is, what the run did with the leg (tests/harness/test_report_status.py)
 }
 REPORT_KEYS = {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
                "mission_started", "mission_completed", "diverged", "divergence"}

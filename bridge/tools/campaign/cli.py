@@ -251,7 +251,7 @@ def write_worst(store, worst: list[dict], rows: list[dict]) -> str:
         row = by_id[w["case_id"]]
         b = bases[row["mission"]]
         inputs = {k: row[k] for k in meta["inputs"]}
-        base = Base(b["name"], b["mapping"], b["source"], b["digest"], b["legs"], b["waypoints"], {})
+        base = Base(b["name"], b["mapping"], b["source"], b["digest"], tuple(b["legs"]), tuple(b["waypoints"]), {})
         if case_id(base, inputs) != row["case_id"]:  # cannot happen for a directory of one identity
             raise ResultsError(f"{store.path}: case {row['case_id']} does not follow from its inputs")
         mapping = apply_overrides(b["mapping"], inputs)

@@ -34,8 +34,8 @@ def _label(metric: str) -> str:
     return metric
 
 
-def plot_all(directory: str | Path, rows: list[dict], criteria: Sequence[Criterion], legs: int, waypoints: int,
-             inputs: Sequence[str], name: str) -> list[Path]:
+def plot_all(directory: str | Path, rows: list[dict], criteria: Sequence[Criterion], legs: Sequence[int],
+             waypoints: Sequence[int], inputs: Sequence[str], name: str) -> list[Path]:
     d = Path(directory)
     try:
         d.mkdir(parents=True, exist_ok=True)

@@ -14,8 +14,9 @@ rows are keyed by case id, the last part wins, so a kill in between loses nothin
 
 A row: case_id, index, mission, every varied input by its key path, status (ok, invalid, error,
 timeout, crashed), error, wall_time_s, cpu_time_s, worker, sim_time_s, finished, then legN.<metric> for every
-heading leg and wpN.<metric> for every waypoint of the report (a settling time that never came is
-+inf), and the heading trace (trace_t0_s, trace_dt_s, trace_heading_deg, trace_setpoint_deg).
+heading leg and wpN.<metric> for every waypoint of the report, N the number of its item (leg3. is the
+heading leg that is item 3; a settling time that never came is +inf), and the heading trace
+(trace_t0_s, trace_dt_s, trace_heading_deg, trace_setpoint_deg).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from bridge.files.atomic import atomic_write
 from bridge.files.campaign import Campaign
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 
-FORMAT = 1
+FORMAT = 2  # 2: legN. and wpN. name the item's number (1: the Nth leg or waypoint), settling_time_0p5pct_s
 META = "_campaign.json"
 LOCK = "_campaign.lock"
 WORST_DIR = "_worst"
@@ -47,10 +48,10 @@ def columns(campaign: Campaign) -> list[tuple[str, str]]:
     cols += [(a.path, a.column_type) for a in campaign.axes]
     cols += [("status", "str"), ("error", "str"), ("wall_time_s", "float"), ("cpu_time_s", "float"), ("worker", "str"),
              ("sim_time_s", "float"), ("finished", "bool")]
-    for i in range(1, campaign.legs + 1):
-        cols += [(f"leg{i}.{k}", "float") for k in LEG_KEYS]
-    for i in range(1, campaign.waypoints + 1):
-        cols += [(f"wp{i}.{k}", "bool" if k == "reached" else "float") for k in WAYPOINT_KEYS]
+    for n in campaign.legs:
+        cols += [(f"leg{n}.{k}", "float") for k in LEG_KEYS]
+    for n in campaign.waypoints:
+        cols += [(f"wp{n}.{k}", "bool" if k == "reached" else "float") for k in WAYPOINT_KEYS]
     cols += [("trace_t0_s", "float"), ("trace_dt_s", "float"), ("trace_heading_deg", "float32_list"),
              ("trace_setpoint_deg", "float32_list")]
     return cols
@@ -69,12 +70,12 @@ def row_of(case, result: dict, campaign: Campaign) -> dict:
     row: dict[str, Any] = {"case_id": case.case_id, "index": case.index, "mission": case.mission, **case.inputs}
     for k in ("status", "error", "wall_time_s", "cpu_time_s", "worker", "sim_time_s", "finished"):
         row[k] = result.get(k)
-    for i, leg in enumerate(result.get("legs") or [], 1):
+    for leg in result.get("legs") or []:
         for k in LEG_KEYS:
-            row[f"leg{i}.{k}"] = leg.get(k)
-    for i, wp in enumerate(result.get("waypoints") or [], 1):
+            row[f"leg{leg['item']}.{k}"] = leg.get(k)
+    for wp in result.get("waypoints") or []:
         for k in WAYPOINT_KEYS:
-            row[f"wp{i}.{k}"] = wp.get(k)
+            row[f"wp{wp['item']}.{k}"] = wp.get(k)
     tr = result.get("trace")
     if tr is not None:
         row.update(trace_t0_s=tr["t0_s"], trace_dt_s=tr["dt_s"], trace_heading_deg=tr["heading_deg"],
@@ -89,9 +90,9 @@ def meta_of(campaign: Campaign) -> dict:
         "format": FORMAT, "identity": campaign.identity, "name": campaign.name, "source": campaign.source,
         "description": campaign.description, "spec": campaign.spec, "samples": campaign.samples,
         "size": campaign.size, "require": [c.text for c in campaign.criteria], "worst": campaign.worst,
-        "bases": [{"name": b.name, "source": b.source, "digest": b.digest, "legs": b.legs, "waypoints": b.waypoints,
-                   "mapping": b.mapping} for b in campaign.bases],
-        "inputs": [a.path for a in campaign.axes], "legs": campaign.legs, "waypoints": campaign.waypoints,
+        "bases": [{"name": b.name, "source": b.source, "digest": b.digest, "legs": list(b.legs),
+                   "waypoints": list(b.waypoints), "mapping": b.mapping} for b in campaign.bases],
+        "inputs": [a.path for a in campaign.axes], "legs": list(campaign.legs), "waypoints": list(campaign.waypoints),
         "columns": columns(campaign), "code": code_fingerprint(),
     }
 
@@ -151,7 +152,11 @@ class ResultStore:
         except (OSError, ValueError) as e:
             raise ResultsError(f"{self.path / META}: cannot read it: {e}") from None
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise ResultsError(f"{self.path / META}: not a results description of format {FORMAT}")
+            older = isinstance(meta, dict) and isinstance(meta.get("format"), int) and meta["format"] < FORMAT
+            raise ResultsError(f"{self.path / META}: not a results description of format {FORMAT}"
+                               + (f" (it is of format {meta['format']}, from an older auvemu, whose legN. and wpN. "
+                                  "counted legs and waypoints; run the campaign again into another --out)"
+                                  if older else ""))
         return meta
 
     def _lock(self) -> None:

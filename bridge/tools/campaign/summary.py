@@ -3,7 +3,8 @@ cases, and the failed runs. The same function serves `auvemu campaign FILE` and 
 report RESULTS`.
 
 A metric without a leg (`settling_time_2pct_s`) pools every heading leg of every run (each leg's
-value is one sample), `leg2.settling_time_2pct_s` takes leg 2 only; the same for waypoints. A
+value is one sample), `leg2.settling_time_2pct_s` takes the leg that is item 2 only; the same for
+waypoints. A
 per-run criterion holds for a run when each of its values holds; a run without the metric (a
 mission with no heading legs) is not judged by it; a run that did not finish (status other than ok)
 fails the campaign on its own. A settling time that never came is +inf: it fails any `<=`. pNN is
@@ -33,9 +34,11 @@ def _number(x: Any) -> float | None:
     return None if math.isnan(x) else x
 
 
-def row_values(row: dict, family: str, metric: str, scope: str | None, count: int, absolute: bool = False) -> list[float]:
-    """A row's values of a metric: of one leg or waypoint (scope "leg2"), or of every one."""
-    prefixes = [scope] if scope else [f"{family}{i}" for i in range(1, count + 1)]
+def row_values(row: dict, family: str, metric: str, scope: str | None, numbers: Sequence[int],
+               absolute: bool = False) -> list[float]:
+    """A row's values of a metric: of one leg or waypoint (scope "leg2": the one that is item 2),
+    or of every one (`numbers`: the items of that kind in any base mission)."""
+    prefixes = [scope] if scope else [f"{family}{n}" for n in numbers]
     out = []
     for p in prefixes:
         v = _number(row.get(f"{p}.{metric}"))
@@ -58,7 +61,7 @@ def aggregate(values: Sequence[float], how: str) -> float:
     return float(np.quantile(a, q, method="inverted_cdf"))
 
 
-def summarize(rows: Iterable[dict], criteria: Sequence[Criterion], legs: int, waypoints: int,
+def summarize(rows: Iterable[dict], criteria: Sequence[Criterion], legs: Sequence[int], waypoints: Sequence[int],
               inputs: Sequence[str], worst: int = 3) -> dict:
     rows = sorted(rows, key=lambda r: r["index"])
     ok = [r for r in rows if r["status"] == "ok"]
