@@ -14,8 +14,11 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
+EXIT_DIVERGED = 1  # the run's simulation diverged: its report (printed) has null metrics
 EXIT_USAGE = 2
 EXIT_BUG = 3
+EXIT_CODES_HELP = ("exit status: 0 done; 1 the simulation diverged (the report says where; its metrics are null); "
+                   "2 a usage error (one line on stderr); 3 an internal error (a bug); 130 interrupted")
 
 
 class UsageError(Exception):

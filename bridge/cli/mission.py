@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bridge.cli.common import UsageError, _mission_path, _plot_report, _writable_output
+from bridge.cli.common import EXIT_CODES_HELP, EXIT_DIVERGED, UsageError, _mission_path, _plot_report, _writable_output
 from bridge.cli.options import _bus, _can_options, _mission_run_options, _overrides, _quiet_option
 
 
@@ -106,7 +106,7 @@ def cmd_mission(args) -> int:
         for label, path in (("log", args.log), ("plot", args.plot), ("CAN log", args.can_log)):
             if path:
                 print(f"{label:<11} {path}")
-    return 0
+    return EXIT_DIVERGED if run.report.get("diverged") else 0
 
 
 def register(sub, name: str) -> None:
@@ -119,7 +119,7 @@ def register(sub, name: str) -> None:
                                    "per heading leg and per waypoint (docs/missions.md defines the metrics). "
                                    "auvemu mission convert IN OUT: convert between YAML (.yaml), QGroundControl "
                                    "(.plan) and QGC WPL 110 (.waypoints, .txt; MAVProxy's wp load/save); what the "
-                                   "output format cannot hold is named in a warning.")
+                                   "output format cannot hold is named in a warning. " + EXIT_CODES_HELP + ".")
     m.add_argument("file", metavar="FILE", help="the mission: a .yaml, .plan or WPL file, or the name of a shipped "
                                                f"mission ({', '.join(shipped_missions())}); or 'convert'")
     m.add_argument("extra", nargs="*", default=[], metavar="IN OUT", help=argparse.SUPPRESS)

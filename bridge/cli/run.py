@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from bridge.cli.common import UsageError, _log_directory, _logs_opened, _mission_path, _plot_report, _writable_output
+from bridge.cli.common import (EXIT_CODES_HELP, EXIT_DIVERGED, UsageError, _log_directory, _logs_opened, _mission_path,
+                               _plot_report, _writable_output)
 from bridge.cli.console import ConsoleFeed, _fleet_line, _fleet_status_line, _loop_summary, _status_line, banner_lines
 from bridge.cli.options import (PLANTS, PRIORITY_HELP, RATE_HELP, _bus, _can_options, _overrides, _priority,
                                 _prioritised)
@@ -110,6 +111,8 @@ def _run_vehicle(args, real_stdout) -> int:
         if args.plot:
             _plot_report(args.plot, report, emu.sim, emu.cfg)
             print(f"{'plot':<11} {args.plot}")  # on stderr with --json
+        if report.get("diverged"):
+            return EXIT_DIVERGED
     return 0
 
 
@@ -250,7 +253,8 @@ def register(sub, name: str) -> None:
                                    "status line a second (docs/ground-stations.md explains each field) and every "
                                    "STATUSTEXT it sends. Writes ./auvemu.parm when a parameter is set, "
                                    "./auvemu.parm.seed (the hardware UID's seed) at the first start, and "
-                                   "./auvemu-mission.plan when a mission is uploaded.")
+                                   "./auvemu-mission.plan when a mission is uploaded. " + EXIT_CODES_HELP
+                                   + " (1: with --mission, its report).")
     r.add_argument("--config", metavar="FILE", help="configuration file (default: the embedded one, "
                                                      "written out in config/default.yaml)")
     r.add_argument("--mission", metavar="FILE", help="load a mission, a file or shipped name (AUTO runs it); a report "

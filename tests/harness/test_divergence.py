@@ -76,10 +76,28 @@ def test_a_diverged_plant_in_auvemu_run_is_held_and_reported(tmp_path):
                         "--duration", "30", "--params", "none", "--mission-store", "none",
                         "--mavlink", "udpout:127.0.0.1:9", "--quiet", "--json"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr  # EXIT_DIVERGED: the report is printed, and says so
     rep = json.loads(r.stdout)
     assert rep["sim_time_s"] == pytest.approx(30.0) and rep["diverged"] is True
     assert rep["divergence"]["t_s"] < 5 and rep["legs"][0]["steady_state_error_deg"] is None
+
+
+@pytest.mark.parametrize("json_out", [True, False])
+def test_a_diverged_mission_exits_1_with_its_report(tmp_path, json_out):
+    """`auvemu mission` of a diverging plant prints its report (JSON or the table with its warning)
+    and exits 1, as a campaign counts the run a failure; 0 is for a run whose figures stand."""
+    mission = tmp_path / "unstable.yaml"
+    mission.write_text("plant: {model: linear, linear: {a11: 10}}\nitems:\n  - heading: {heading_deg: 2, hold_s: 60}\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", mission, "--quiet",
+                        *(["--json"] if json_out else [])], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 1 and r.stderr == ""
+    if json_out:
+        assert json.loads(r.stdout)["diverged"] is True
+    else:
+        assert "warning     the simulation diverged at " in r.stdout
+    ok = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "paper_step", "--quiet", "--json"],
+                        capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert ok.returncode == 0 and json.loads(ok.stdout)["diverged"] is False
 
 
 def test_a_real_vehicle_stays_far_inside_the_bounds():
