@@ -67,7 +67,7 @@ def cmd_mission(args) -> int:
     from bridge.files import config
     from bridge.files.runlog import write_csv
     from bridge.tools import progress
-    from bridge.tools.report import summary_lines
+    from bridge.tools.report import NEVER_STARTED_LOCKSTEP, summary_lines
     from bridge.harness.runner import run_mission
 
     if args.file == "convert":
@@ -100,7 +100,7 @@ def cmd_mission(args) -> int:
     if args.json:
         print(json.dumps(run.report, allow_nan=False))
     else:
-        print("\n".join(summary_lines(run.report)))
+        print("\n".join(summary_lines(run.report, NEVER_STARTED_LOCKSTEP)))
         if not run.finished and not run.report.get("diverged"):  # why the report's "not completed" line
             print(f"mission     stopped by its max_duration_s ({cfg.max_duration_s:g} s)")
         for label, path in (("log", args.log), ("plot", args.plot), ("CAN log", args.can_log)):

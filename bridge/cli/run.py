@@ -89,9 +89,15 @@ def _run_vehicle(args, real_stdout) -> int:
               f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
         for line in banner_lines(emu, args.mission):
             print(f"auvemu: {line}", flush=True)
+    # --duration, else the configuration's or mission file's duration_s; in lockstep a mission that
+    # completes ends the run, as `auvemu mission` does (paced, the vehicle stays up for its ground station)
+    duration = args.duration if args.duration is not None else emu.cfg.duration_s
+    if args.lockstep and args.mission:
+        emu.add_task(Task("mission_end", emu.sim.rate_hz, lambda t: emu.stop() if (
+            emu.firmware.mission_executor is not None and emu.firmware.mission_executor.finished) else None))
     try:
         with bar, _prioritised(prio, quiet=args.quiet):
-            emu.run(args.duration, progress=bar if bar.active else None)
+            emu.run(duration, progress=bar if bar.active else None)
     finally:
         emu.close()
     if not args.quiet:
@@ -269,7 +275,9 @@ def register(sub, name: str) -> None:
     pace = r.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=float, default=1.0, metavar="X", help="X times real time (default %(default)g)")
     pace.add_argument("--lockstep", action="store_true", help="as fast as the CPU allows")
-    r.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds (default: at Ctrl-C)")
+    r.add_argument("--duration", type=float, metavar="S",
+                   help="stop after S simulated seconds (default: the configuration's or mission's duration_s; "
+                        "without one at Ctrl-C, and with --lockstep --mission when the mission completes)")
     r.add_argument("--realtime-priority", type=int, metavar="N", help=PRIORITY_HELP)
     r.add_argument("--mavlink", action="append", metavar="URL",
                    help="an endpoint (repeatable): tcpin:HOST:PORT (a server), tcp:HOST:PORT (a client), "

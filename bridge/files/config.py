@@ -219,7 +219,8 @@ SCHEMA: dict = {
         "yaw_rate_dps": Leaf("float", 0.0, -30.0, 30.0, "deg/s"),
         "rudder_deg": Leaf("float", 0.0, -45.0, 45.0, "deg"),
     },
-    "duration_s": Leaf("float", None, 0.0, 1e7, "s", nullable=True, doc="run until the mission ends"),
+    "duration_s": Leaf("float", None, 0.01, 1e7, "s", nullable=True,
+                       doc="until the mission ends; auvemu run: until Ctrl-C"),
     "max_duration_s": Leaf("float", 3600.0, 1.0, 1e7, "s",
                            doc="a mission without a fixed length stops here if it has not finished"),
     "sensors": {

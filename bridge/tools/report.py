@@ -55,15 +55,21 @@ def divergence_text(div: dict) -> str:
     return f"the simulation diverged at {div['t_s']:.2f} s: {diverged_state(div, ': no vehicle does this')}"
 
 
-def warning_lines(report: dict) -> list[str]:
-    """What makes a report's figures mean less than they seem: a mission that never started or did
-    not complete, the legs and waypoints the end of the run cut short."""
+# `auvemu mission` starts the mission itself, at the first tick every node is up: a node never up
+NEVER_STARTED_LOCKSTEP = ("mission never started: it starts once every node is up (servo, ESC, nav), and the run "
+                          "ended before they were")
+
+
+def warning_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]:
+    """What makes a report's figures mean less than they seem: a mission that never started (why:
+    `never_started`, the words for the command that ran it) or did not complete, the legs and
+    waypoints the end of the run cut short."""
     out = []
     if report.get("divergence"):
         out.append(divergence_text(report["divergence"]) + "; the plant stopped there and the metrics of what "
                    "ran then are null")
     if report.get("mission_started") is False:
-        out.append(NEVER_STARTED)
+        out.append(never_started)
     elif report.get("mission_completed") is False:
         out.append(f"mission not completed: the run ended at {report['sim_time_s']:.1f} s, before its last item was done")
     for m in report["legs"]:
@@ -78,7 +84,7 @@ def warning_lines(report: dict) -> list[str]:
     return [f"warning     {line}" for line in out]
 
 
-def summary_lines(report: dict) -> list[str]:
+def summary_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]:
     loop = report["loop"]
     rt = report["sim_time_s"] / report["wall_time_s"] if report["wall_time_s"] > 0 else math.inf
     lines = [
@@ -87,7 +93,7 @@ def summary_lines(report: dict) -> list[str]:
         f"controller  {report['controller']}",
         f"loop        {loop['rate_hz']} Hz, {loop['ticks']} ticks, {loop['overruns']} overruns",
         f"time        {report['sim_time_s']:.1f} s simulated in {report['wall_time_s']:.2f} s ({rt:,.0f}× real time)",
-        *warning_lines(report),
+        *warning_lines(report, never_started),
         "",
         "item  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
     ]

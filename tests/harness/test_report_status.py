@@ -120,3 +120,44 @@ def test_waypoints_of_a_complete_mission_are_not_cut_short():
     assert report["mission_completed"] is True
     assert all(w["reached"] and w["cut_short"] is False for w in report["waypoints"])
     assert not any(line.startswith("warning") for line in summary_lines(report))
+
+
+def test_run_takes_the_mission_files_duration(tmp_path):
+    """`auvemu run --mission F` runs F's duration_s (it ran on 824 s past a 20 s mission), and
+    --duration still wins over it."""
+    f = tmp_path / "twenty.yaml"
+    f.write_text("duration_s: 20\nitems:\n  - heading: {heading_deg: 10, hold_s: 600}\n")
+    report = json.loads(auvemu(*RUN, "--mission", f, "--start", "--json").stdout)
+    assert report["sim_time_s"] == pytest.approx(20.0) and report["legs"][0]["cut_short"] is True
+    report = json.loads(auvemu(*RUN, "--mission", f, "--start", "--duration", "5", "--json").stdout)
+    assert report["sim_time_s"] == pytest.approx(5.0)
+
+
+def test_a_lockstep_run_stops_when_its_mission_completes():
+    """`run --lockstep --mission` ends as `auvemu mission` does: the tick after the last item is
+    done (the paper's 60 s hold), not at Ctrl-C; the report says it completed."""
+    report = json.loads(auvemu(*RUN, "--mission", PAPER_STEP, "--start", "--json").stdout)
+    assert report["mission_completed"] is True
+    assert report["sim_time_s"] == pytest.approx(60.01)  # 60 s of hold, the mission done in the tick after
+
+
+def test_a_zero_duration_is_refused(tmp_path):
+    f = tmp_path / "zero.yaml"
+    f.write_text("duration_s: 0\nitems:\n  - heading: {heading_deg: 10}\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", f], capture_output=True, text=True, cwd=ROOT,
+                       timeout=60)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == (f"auvemu: error: {f}: duration_s: 0 is out of range; expected a number in [0.01, 1e+07] s, or "
+                        "null (until the mission ends; auvemu run: until Ctrl-C)\n")
+
+
+def test_a_mission_too_short_to_start_says_why_without_naming_run_options(tmp_path):
+    """`auvemu mission` starts the mission itself once every node is up: a run whose navigation
+    node is silent from the start says so, not "give --start", an option auvemu mission does not have."""
+    f = tmp_path / "silent.yaml"
+    f.write_text("duration_s: 5\nitems:\n  - heading: {heading_deg: 10}\n"
+                 "events:\n  - {at_s: 0, node: {name: nav, silent: true}}\n")
+    text = auvemu("mission", f).stdout
+    assert ("warning     mission never started: it starts once every node is up (servo, ESC, nav), and the run "
+            "ended before they were\n") in text
+    assert "--start" not in text
