@@ -18,12 +18,17 @@ current. β is low-pass filtered (GUID_CRAB_TAU) so that the fast sway of a turn
 An integral term on y_e (ILOS, Børhaug, Pavlov & Pettersen 2008; Fossen 2021 eq. 12.108),
 GUID_KI > 0, removes what a biased velocity measurement would leave.
 
-A waypoint is reached inside its acceptance circle, or when the vehicle passes abeam of it
-(x_e ≥ the segment's length), so that a missed circle never makes it loop back. When another
-waypoint follows, the turn onto the next line starts at the wheel-over point, R·tan(Δχ/2) before
-the corner, with R = U/r the radius of a turn at GUID_TURN_RATE and Δχ the change of course:
-the vehicle then rolls out onto the next line instead of overshooting the corner by its turning
-radius (a standard of marine track control; Fossen 2021, sect. 12.4, waypoint switching).
+Switching to the next line. A fly-over waypoint (the default, GUID_WP_TURN) is flown over: the
+vehicle switches when it comes abeam of it (x_e ≥ the segment's length), at its closest approach on
+the line, and the turn begins there; the acceptance radius judges whether it passed close enough
+(the report's `reached`), and a missed circle never makes it loop back. (Switching on entering the
+circle would turn radius_m early, and end a mission radius_m short of its last waypoint.) A wheel-over waypoint starts the turn onto the next line at the wheel-over point,
+R·tan(Δχ/2) before the corner, with R = U/r the radius of a turn at GUID_TURN_RATE and Δχ the
+change of course: the vehicle then rolls out onto the next line instead of overshooting it by its
+turning radius (a standard of marine track control; Fossen 2021, sect. 12.4, waypoint switching),
+and cuts the corner by R(1/cos(Δχ/2) − 1). Δχ counts up to 90° only: past it tan(Δχ/2) grows without
+bound (11.4 R at 170°) while no early turn can roll out onto a line that doubles back, so the
+wheel-over distance is at most R (26 m at 1.8 m/s and 4°/s), and at most half of either line.
 """
 
 from __future__ import annotations
@@ -95,6 +100,9 @@ def los_heading(
     return st.bearing_rad
 
 
+WHEEL_OVER_MAX_TURN_RAD = math.pi / 2  # the course change a wheel-over point is computed for, at most
+
+
 def wheel_over_m(st: LosState, next_end: tuple[float, float] | None, speed_mps: float, turn_rate_radps: float) -> float:
     """How far before the corner the turn onto the next line should start (0 without one)."""
     if next_end is None or turn_rate_radps <= 0.0:
@@ -102,10 +110,13 @@ def wheel_over_m(st: LosState, next_end: tuple[float, float] | None, speed_mps: 
     nxt = math.atan2(next_end[1] - st.end[1], next_end[0] - st.end[0])
     turn = abs(wrap_pi(nxt - st.path_angle))
     next_len = math.hypot(next_end[0] - st.end[0], next_end[1] - st.end[1])
-    d = max(speed_mps, 0.1) / turn_rate_radps * math.tan(min(turn, math.radians(170.0)) / 2.0)
+    d = max(speed_mps, 0.1) / turn_rate_radps * math.tan(min(turn, WHEEL_OVER_MAX_TURN_RAD) / 2.0)
     return min(d, 0.5 * st.length_m, 0.5 * next_len)
 
 
-def reached(st: LosState, radius_m: float, wheel_over: float = 0.0) -> bool:
-    return (st.distance_m <= radius_m or st.along_track_m >= st.length_m
-            or (wheel_over > 0.0 and st.length_m - st.along_track_m <= wheel_over))
+def reached(st: LosState, wheel_over: float | None = None) -> bool:
+    """Whether to switch to the next line: abeam of the waypoint (fly-over, wheel_over None), or at
+    the wheel-over point `wheel_over` metres before it (or within that of it, or abeam)."""
+    if st.along_track_m >= st.length_m:
+        return True
+    return wheel_over is not None and (st.distance_m <= wheel_over or st.length_m - st.along_track_m <= wheel_over)

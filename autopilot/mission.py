@@ -8,7 +8,8 @@ WPL files all convert to and from it (bridge/files/mission.py), one item for one
     Waypoint     MAV_CMD_NAV_WAYPOINT: line-of-sight guidance along the line from the previous
                  waypoint (speed changes between them do not count; after a hold or a heading
                  leg, and for the first, from where the vehicle is), until inside the acceptance
-                 circle or abeam of the waypoint (or at the wheel-over point for the next line)
+                 circle or abeam of the waypoint (fly-over), or at the wheel-over point for the
+                 next line (wheel-over; autopilot/guidance.py)
     SpeedChange  MAV_CMD_DO_CHANGE_SPEED: the cruise speed from now on (None: no change, MAVLink's −1)
     Hold         MAV_CMD_NAV_LOITER_TIME or MAV_CMD_NAV_DELAY: hold the heading it had, hold_s seconds
 
@@ -30,6 +31,7 @@ from typing import TYPE_CHECKING, Union
 
 from autopilot.geo import LocalFrame, wrap_pi
 from autopilot.guidance import LosState, los_heading, reached, wheel_over_m
+from autopilot.params import WAYPOINT_TURNS as TURNS
 
 if TYPE_CHECKING:
     from autopilot.estimator import Estimate
@@ -62,6 +64,7 @@ class Waypoint:
     north_m: float | None = None
     east_m: float | None = None
     radius_m: float | None = None  # acceptance radius (None: GUID_WP_RADIUS)
+    turn: str | None = None  # "fly_over" or "wheel_over" (None: GUID_WP_TURN)
     depth_m: float = 0.0  # carried for the ground station; the vehicle runs at constant depth
     altitude_frame: str = "relative"  # global positions: altitude relative to home, or "amsl"
 
@@ -124,6 +127,8 @@ class MissionExecutor:
         self.paths: dict[int, LosState] = {}  # per waypoint item: its guidance state
         self.started_s: dict[int, float] = {}
         self.reached_s: dict[int, float] = {}
+        # per waypoint item: the acceptance radius it was judged by and its turn (fly_over, wheel_over)
+        self.acceptance: dict[int, tuple[float, str]] = {}
         self.los: LosState | None = None
         self._p = _Progress()
         self._said_done = False
@@ -213,13 +218,24 @@ class MissionExecutor:
                     fw.command_turn(0, turn_rate)
                 sp = los_heading(self.los, est.north_m, est.east_m, est.u, est.v, fw.dt, p["GUID_LOOKAHEAD"],
                                  bool(p["GUID_CRAB"]), p["GUID_CRAB_TAU"], p["GUID_KI"])
+                turn = item.turn or TURNS[int(p["GUID_WP_TURN"])]
                 radius = item.radius_m if item.radius_m else p["GUID_WP_RADIUS"]
-                nxt = self._neighbour_waypoint(+1)
-                wo = wheel_over_m(self.los, nxt.position(self.frame) if nxt is not None else None,
-                                  math.hypot(est.u, est.v), turn_rate)
-                if not reached(self.los, radius, wo):
+                wo = None  # fly-over: switch abeam of the waypoint
+                if turn == "wheel_over":
+                    nxt = self._neighbour_waypoint(+1)
+                    wo = wheel_over_m(self.los, nxt.position(self.frame) if nxt is not None else None,
+                                      math.hypot(est.u, est.v), turn_rate)
+                    # an explicit radius is never overridden: the turn starts no farther out than it;
+                    # the default one widens to the wheel-over distance (the point the turn starts at)
+                    wo = min(wo, item.radius_m) if item.radius_m else wo
+                    radius = max(radius, wo)
+                self.acceptance[self.index] = (radius, turn)
+                if not reached(self.los, wo):
                     self.last_heading_rad = sp
                     return sp
+                if self.los.distance_m > radius + 1e-9:
+                    fw.event(now_s, "warning", f"Item {item_number(self.index)}: passed {self.los.distance_m:.1f} m "
+                                               f"from the waypoint, outside its {radius:g} m radius")
             elif isinstance(item, SpeedChange) and item.speed_mps is not None:
                 why = fw.set_speed(item.speed_mps, now_s)
                 if why:

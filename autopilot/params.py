@@ -90,6 +90,7 @@ class ParamDef:
 
 CONTROLLERS = {0: "smc_paper", 1: "hosmc_paper", 2: "hosmc"}
 SWITCHING = {0: "sign", 1: "sat"}
+WAYPOINT_TURNS = {0: "fly_over", 1: "wheel_over"}  # GUID_WP_TURN, and a waypoint's own `turn`
 NODE_LOSS_ACTIONS = {0: "neutral", 1: "hold"}
 GCS_LOSS_ACTIONS = {0: "none", 1: "hold_heading", 2: "neutral", 3: "disarm"}
 EST_TYPES = {0: "blend", 1: "kalman"}
@@ -116,7 +117,8 @@ def _p(name, default, unit, lo, hi, yaml, doc, **kw) -> ParamDef:
     return ParamDef(name=name, default=default, unit=unit, min=lo, max=hi, yaml=yaml, doc=doc, **kw)
 
 
-PARAM_TABLE_VERSION = 2  # bumped whenever names, order or meanings change (2: the navigation filter)
+PARAM_TABLE_VERSION = 3  # bumped whenever names, order or meanings change (2: the navigation filter;
+# 3: GUID_WP_TURN, waypoints flown over by default)
 
 PARAMS: tuple[ParamDef, ...] = (
     _p("SYS_PARAM_VER", PARAM_TABLE_VERSION, "", 0, 1e6, "param_table_version",
@@ -247,6 +249,9 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("GUID_WP_RADIUS", 5.0, "m", 0.5, 500, "guidance.waypoint_radius_m", "default acceptance radius"),
     _p("GUID_TURN_RATE", 4.0, "deg/s", 0.5, 20, "guidance.turn_rate_dps",
        "turn rate between waypoint lines: caps the heading reference, and sets the wheel-over point"),
+    _p("GUID_WP_TURN", 0, "", 0, 1, "guidance.waypoint_turn",
+       "a waypoint without its own turn: fly_over (pass within its radius, then turn) or wheel_over (turn "
+       "early onto the next line, at most a turning radius before the corner)", integer=True, choices=WAYPOINT_TURNS),
     _p("GUID_CRAB", 1, "", 0, 1, "guidance.crab_compensation",
        "steer heading = course − measured crab angle, so a current leaves no cross-track offset",
        integer=True, choices={0: "off", 1: "on"}),

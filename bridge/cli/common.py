@@ -109,7 +109,7 @@ def _plot_report(path: str, report: dict, sim, cfg) -> None:
     """The run's time plots (and its track, with waypoints) as `auvemu mission --plot` draws them."""
     from bridge.tools.report import plot_run
 
-    wps = [dict(w, default_radius_m=sim.params["GUID_WP_RADIUS"]) for w in report.get("waypoints") or []]
+    wps = report.get("waypoints") or []
     plot_run(path, sim.recorder.columns(), f"{cfg.name}: {report['controller']} on {cfg.plant_name}", wps or None,
              (cfg.initial.north_m, cfg.initial.east_m))
 

@@ -33,6 +33,13 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     except OSError as e:
         raise UsageError(f"{dst}: cannot write: {e.strerror or e}") from None
     lost = _not_held(src, kind_of(src), kind_of(dst), file_home is not None, bool(mission.name))
+    if kind_of(dst) != "yaml":
+        from autopilot.mission import Waypoint, item_number
+
+        flown = [str(item_number(i)) for i, x in enumerate(mission.items) if isinstance(x, Waypoint) and x.turn == "fly_over"]
+        if flown:  # MAVLink's pass radius has "pass through" (0: the vehicle's GUID_WP_TURN) and "pass by" only
+            lost.append(f"turn: fly_over of item{'s' * (len(flown) > 1)} {', '.join(flown)} (written as pass radius 0, "
+                        "which a vehicle reads as its GUID_WP_TURN)")
     if lost:
         print(f"auvemu: warning: {dst}: {HOLDS[kind_of(dst)]}; not written: {', '.join(lost)}", file=sys.stderr)
     print(f"wrote {len(mission.items)} items to {dst}")

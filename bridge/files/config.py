@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import yaml
 
 from autopilot.mission import HeadingLeg, Hold, Mission, SpeedChange
-from autopilot.params import BY_NAME, BY_YAML, PARAMS
+from autopilot.params import BY_NAME, BY_YAML, PARAMS, WAYPOINT_TURNS
 from plant.actuators import PropellerParams, RudderParams
 from plant.environment import Environment
 from plant.linear import LinearHull
@@ -277,6 +277,8 @@ ITEM_SCHEMAS = {
         "east_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True,
                        doc="give lat_deg/lon_deg instead"),
         "radius_m": Leaf("float", None, 0.5, 500.0, "m", nullable=True, doc="the GUID_WP_RADIUS parameter"),
+        "turn": Leaf("choice", None, choices=tuple(WAYPOINT_TURNS.values()), nullable=True,
+                     doc="the GUID_WP_TURN parameter"),
         "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
         "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
     },

@@ -7,7 +7,11 @@ mission item:
                  vehicle's], p3 direction (−1 ccw, 0 shorter, 1 cw), p4 0 (absolute), and the hold
                  time [s] in param 7 (z), which MAVLink leaves empty for this command; 0 means
                  "until settled"
-    waypoint  ⇄  MAV_CMD_NAV_WAYPOINT (16): p2 acceptance radius [m] (0 = GUID_WP_RADIUS), in a
+    waypoint  ⇄  MAV_CMD_NAV_WAYPOINT (16): p2 acceptance radius [m] (0 = GUID_WP_RADIUS), p3 the
+                 pass radius: 0, MAVLink's "pass through", is the vehicle's GUID_WP_TURN (fly-over
+                 unless set), any other value ("pass by") a wheel-over turn (its size is not used:
+                 the turn's geometry sets it; written as 1), so a waypoint's explicit fly_over is
+                 written as 0 and read back as GUID_WP_TURN's; in a
                  global frame (latitude/longitude, z = −depth) or MAV_FRAME_LOCAL_NED (north/east
                  metres about home, and z = −depth as well: see "Depth" below; read from any file,
                  but written to .plan and WPL files as latitude/longitude, which every ground
@@ -56,6 +60,7 @@ COMMAND_FRAMES = (FRAME_MISSION, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_
 MISSION_UNSUPPORTED_FRAME, MISSION_UNSUPPORTED, MISSION_INVALID_PARAM1 = 2, 3, 6  # MAV_MISSION_RESULT
 SPEED_RANGE = (0.0, 3.0)  # m/s, SPD_CRUISE's range
 NO_CHANGE = -1.0  # MAV_CMD_DO_CHANGE_SPEED's speed for "no change"
+PASS_BY = 1.0  # MAV_CMD_NAV_WAYPOINT's pass radius written for a wheel-over waypoint (any non-zero one reads as it)
 # A local waypoint's north and east: MISSION_ITEM_INT carries them as metres × 1e4 in an int32
 # (±214.7 km), so a mission must stay within that to be downloaded as it was uploaded.
 LOCAL_MAX_M = 200_000.0
@@ -130,11 +135,13 @@ def to_item(item: MissionItem) -> RawItem:
                        float(item.direction), 0.0, 0.0, 0.0, 0.0 if item.hold_s is None else item.hold_s)
     if isinstance(item, Waypoint):
         radius = 0.0 if item.radius_m is None else item.radius_m
+        pass_radius = PASS_BY if item.turn == "wheel_over" else 0.0
         if item.local:
-            return RawItem(CMD_NAV_WAYPOINT, FRAME_LOCAL_NED, 0.0, radius, 0.0, math.nan, item.north_m, item.east_m,
-                           _altitude(item))
+            return RawItem(CMD_NAV_WAYPOINT, FRAME_LOCAL_NED, 0.0, radius, pass_radius, math.nan, item.north_m,
+                           item.east_m, _altitude(item))
         frame = FRAME_GLOBAL if item.altitude_frame == "amsl" else FRAME_GLOBAL_RELATIVE_ALT
-        return RawItem(CMD_NAV_WAYPOINT, frame, 0.0, radius, 0.0, math.nan, item.lat_deg, item.lon_deg, _altitude(item))
+        return RawItem(CMD_NAV_WAYPOINT, frame, 0.0, radius, pass_radius, math.nan, item.lat_deg, item.lon_deg,
+                       _altitude(item))
     if isinstance(item, SpeedChange):
         speed = NO_CHANGE if item.speed_mps is None else item.speed_mps
         return RawItem(CMD_DO_CHANGE_SPEED, FRAME_MISSION, 1.0, speed, -1.0, 0.0)
@@ -183,12 +190,13 @@ def from_item(raw: RawItem, *, float32: bool = False) -> MissionItem:
         if not math.isfinite(raw.z):
             raise _invalid(7, f"{name}: altitude {raw.z!r}: expected a number")
         radius = raw.p2 or None
+        turn = "wheel_over" if math.isfinite(raw.p3) and raw.p3 != 0.0 else None  # pass by; 0: pass through
         if raw.frame == FRAME_LOCAL_NED:
             if not (math.isfinite(raw.x) and abs(raw.x) <= LOCAL_MAX_M):
                 raise _invalid(5, f"{name}: north {raw.x!r} m: expected within {LOCAL_MAX_M / 1e3:g} km of home")
             if not (math.isfinite(raw.y) and abs(raw.y) <= LOCAL_MAX_M):
                 raise _invalid(6, f"{name}: east {raw.y!r} m: expected within {LOCAL_MAX_M / 1e3:g} km of home")
-            return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0)
+            return Waypoint(north_m=raw.x, east_m=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0, turn=turn)
         # (0, 0) means "no position"; so does anything MISSION_ITEM_INT's degrees × 1e7 rounds to it
         if not (math.isfinite(raw.x) and -90.0 <= raw.x <= 90.0) or (
                 math.isfinite(raw.y) and round(raw.x * 1e7) == 0 and round(raw.y * 1e7) == 0):
@@ -197,7 +205,7 @@ def from_item(raw: RawItem, *, float32: bool = False) -> MissionItem:
             raise _invalid(6, f"{name}: longitude {raw.y!r}: expected -180..180")
         amsl = GLOBAL_FRAMES[raw.frame] == FRAME_GLOBAL
         return Waypoint(lat_deg=raw.x, lon_deg=raw.y, radius_m=radius, depth_m=-raw.z if raw.z else 0.0,
-                        altitude_frame="amsl" if amsl else "relative")
+                        altitude_frame="amsl" if amsl else "relative", turn=turn)
     if c == CMD_CONDITION_YAW:
         if not (math.isfinite(raw.p1) and 0.0 <= raw.p1 <= 360.0):
             raise _invalid(1, f"{name}: heading {raw.p1!r} deg: expected 0..360")
@@ -228,7 +236,8 @@ def item_from_yaml(kind: str, v: dict) -> MissionItem:
         direction = {"shortest": 0, "cw": 1, "ccw": -1}[v["direction"]]
         return HeadingLeg(v["heading_deg"] % 360.0, v["hold_s"], v["rate_dps"], direction)
     if kind == "waypoint":
-        common = {"radius_m": v["radius_m"], "depth_m": v["depth_m"], "altitude_frame": v["altitude_frame"]}
+        common = {"radius_m": v["radius_m"], "depth_m": v["depth_m"], "altitude_frame": v["altitude_frame"],
+                  "turn": v["turn"]}
         if v["north_m"] is not None:
             return Waypoint(north_m=v["north_m"], east_m=v["east_m"], **common)
         return Waypoint(lat_deg=v["lat_deg"], lon_deg=v["lon_deg"], **common)
@@ -258,6 +267,8 @@ def item_to_yaml(item: MissionItem) -> dict:
             "lat_deg": item.lat_deg, "lon_deg": item.lon_deg}
         if item.radius_m is not None:
             body["radius_m"] = item.radius_m
+        if item.turn is not None:
+            body["turn"] = item.turn
         if item.depth_m:
             body["depth_m"] = item.depth_m
         if not item.local and item.altitude_frame == "amsl":
@@ -525,7 +536,7 @@ def geodetic(mission: Mission, home: tuple[float, float]) -> Mission:
             if not -90.0 <= lat <= 90.0:
                 raise MissionFileError(f"items[{n}]: {what}: beyond a pole from home {home[0]:g}, {home[1]:g}; "
                                        "expected a latitude in -90..90")
-            item = Waypoint(lat_deg=lat, lon_deg=lon, radius_m=item.radius_m, depth_m=item.depth_m)
+            item = Waypoint(lat_deg=lat, lon_deg=lon, radius_m=item.radius_m, depth_m=item.depth_m, turn=item.turn)
             what = f"{what} from home {home[0]:g}, {home[1]:g} is latitude {lat!r}, longitude {lon!r}: "
         try:
             from_item(to_item(item))

@@ -56,7 +56,7 @@ SETTLING_KEYS = ("settling_time_2pct_s", "settling_time_5pct_s", "settling_time_
 
 # the metrics of each waypoint in a mission report (waypoint_metrics also gives its item, position and radius)
 WAYPOINT_KEYS = (
-    "reached", "time_to_reach_s", "cross_track_error_rms_m", "cross_track_error_max_m",
+    "reached", "closest_approach_m", "time_to_reach_s", "cross_track_error_rms_m", "cross_track_error_max_m",
     "cross_track_error_rms_on_line_m",
 )
 
@@ -234,14 +234,33 @@ def mission_status(cols: dict, rate_hz: float, executor, legs: list[dict], waypo
     return {"mission_started": started, "mission_completed": started and done}
 
 
-def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
-    """Per-waypoint metrics from the plant's true track: the cross-track error to the line the
-    vehicle followed (from the previous waypoint, or from where it started), RMS and max over the
-    leg and RMS once on the line (from the first sample within ON_LINE_M of it with the course over
-    ground within ON_LINE_COURSE_DEG of its direction: a leg that starts from where the vehicle is
-    begins on its line, but not yet along it), and the time to reach."""
+def approach_rows(item_col: np.ndarray, number: int) -> np.ndarray:
+    """The rows in which a waypoint may be approached: its own, and the next item's that ran after
+    it (the vehicle goes on towards a fly-over waypoint after it switched, inside its circle), or
+    to the end of the log if none did."""
+    own = np.nonzero(item_col == number)[0]
+    if not len(own):
+        return own
+    after = np.nonzero((item_col[own[-1] + 1:] > 0) & (item_col[own[-1] + 1:] != number))[0]
+    if not len(after):
+        return np.arange(own[0], len(item_col))
+    start = own[-1] + 1 + after[0]
+    later = np.nonzero(item_col[start:] != item_col[start])[0]
+    return np.arange(own[0], start + (later[0] if len(later) else len(item_col) - start))
+
+
+def waypoint_metrics(cols: dict, executor, frame, params) -> list[dict]:
+    """Per-waypoint metrics from the plant's true track: its closest approach to the waypoint (over
+    `approach_rows`) and whether that is within the acceptance radius it was judged by (`reached`:
+    the radius_m it gives or GUID_WP_RADIUS, a wheel-over waypoint's default one widened to its
+    wheel-over distance; its `turn`), the time from the item's start until the track first came
+    within it, the cross-track error to the line the vehicle followed (from the previous waypoint,
+    or from where it started), RMS and max over the leg and RMS once on the line (from the first
+    sample within ON_LINE_M of it with the course over ground within ON_LINE_COURSE_DEG of its
+    direction: a leg that starts from where the vehicle is begins on its line, but not yet along it)."""
     from autopilot.guidance import cross_track
     from autopilot.mission import Waypoint, item_number
+    from autopilot.params import WAYPOINT_TURNS
 
     if executor is None:
         return []
@@ -250,11 +269,24 @@ def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
         if not isinstance(wp, Waypoint):
             continue
         north, east = wp.position(frame)
+        radius, turn = executor.acceptance.get(i, (wp.radius_m or params["GUID_WP_RADIUS"],
+                                                   wp.turn or WAYPOINT_TURNS[int(params["GUID_WP_TURN"])]))
         entry = {
-            "item": item_number(i), "north_m": north, "east_m": east, "radius_m": wp.radius_m, "reached": i in executor.reached_s,
+            "item": item_number(i), "north_m": north, "east_m": east, "radius_m": radius, "turn": turn,
+            "reached": False, "closest_approach_m": None, "closest_approach_t_s": None,
             "time_to_reach_s": None, "cross_track_error_rms_m": None, "cross_track_error_max_m": None,
             "cross_track_error_rms_on_line_m": None,
         }
+        near_rows = approach_rows(cols["item"], item_number(i))
+        if len(near_rows):
+            d = np.hypot(cols["north_m"][near_rows] - north, cols["east_m"][near_rows] - east)
+            k = int(np.argmin(d))
+            entry["closest_approach_m"] = float(d[k])
+            entry["closest_approach_t_s"] = float(cols["t_s"][near_rows[k]])
+            inside = np.nonzero(d <= radius)[0]
+            if len(inside):
+                entry["reached"] = True
+                entry["time_to_reach_s"] = float(cols["t_s"][near_rows[inside[0]]] - executor.started_s[i])
         path = executor.paths.get(i)
         idx = np.nonzero(cols["item"] == item_number(i))[0]
         if path is not None and len(idx):
@@ -269,14 +301,13 @@ def waypoint_metrics(cols: dict, executor, frame) -> list[dict]:
             near = np.nonzero((np.abs(y) <= ON_LINE_M) & along)[0]
             if len(near):
                 entry["cross_track_error_rms_on_line_m"] = float(np.sqrt(np.mean(y[near[0]:] ** 2)))
-        if entry["reached"]:
-            entry["time_to_reach_s"] = executor.reached_s[i] - executor.started_s[i]
         out.append(entry)
     return out
 
 
 # a waypoint's figures that describe the track (its reaching, if before, is a fact of the run)
-WAYPOINT_TRACK_KEYS = ("cross_track_error_rms_m", "cross_track_error_max_m", "cross_track_error_rms_on_line_m")
+WAYPOINT_TRACK_KEYS = ("closest_approach_m", "closest_approach_t_s", "cross_track_error_rms_m",
+                       "cross_track_error_max_m", "cross_track_error_rms_on_line_m")
 
 
 def null_diverged(cols: dict, rate_hz: float, divergence: dict | None, legs: list[dict], waypoints: list[dict]) -> None:

@@ -45,7 +45,7 @@ def mission_report(sim: Simulation, cfg: SimConfig) -> tuple[dict, list[dict]]:
     sched = sim.scheduler
     cols = sim.recorder.columns()
     legs = mission_legs(cols, sim.rate_hz, cfg.mission.items)
-    waypoints = waypoint_metrics(cols, sim.firmware.mission_executor, sim.frame)
+    waypoints = waypoint_metrics(cols, sim.firmware.mission_executor, sim.frame, sim.params)
     status = mission_status(cols, sim.rate_hz, sim.firmware.mission_executor, legs, waypoints)
     divergence = sim.board.diverged
     null_diverged(cols, sim.rate_hz, divergence, legs, waypoints)

@@ -44,6 +44,11 @@ HOLD_NOTES = ("settle 0.5%: the last time |ψ − ψd| > 0.5 % of the step or 0.
               "estimate error: RMS of the firmware's heading against the true one")
 
 
+WAYPOINT_NOTES = ("closest: the true track's closest approach to the waypoint, on its leg and the next item's; "
+                  "reached: within the radius (a wheel-over waypoint without its own radius: its wheel-over "
+                  "distance, if larger than GUID_WP_RADIUS); time to reach: until the track first came within it")
+
+
 NEVER_STARTED = ("mission never started: the vehicle was not put in AUTO (give --start, or switch to AUTO "
                  "from a ground station)")
 
@@ -81,6 +86,9 @@ def warning_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]
     for w in report.get("waypoints") or []:
         if w.get("cut_short"):
             out.append(f"item {w['item']} (waypoint) cut short: not reached when the run ended")
+        elif not w["reached"] and w.get("closest_approach_m") is not None:
+            out.append(f"item {w['item']} (waypoint) missed: the track came within {w['closest_approach_m']:.1f} m of it, "
+                       f"outside its {w['radius_m']:.1f} m radius")
     return [f"warning     {line}" for line in out]
 
 
@@ -119,14 +127,18 @@ def summary_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]
         lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
     wps = report.get("waypoints") or []
     if wps:
-        lines += ["", "item  waypoint (north, east)     reached  time to reach  cross-track RMS  max     RMS on line"]
+        lines += ["", "item  waypoint (north, east)     turn        closest / radius  reached  time to reach  "
+                      "cross-track RMS  max     RMS on line"]
         for w in wps:
             t = "-" if w["time_to_reach_s"] is None else f"{w['time_to_reach_s']:.1f} s"
+            closest = "-" if w["closest_approach_m"] is None else f"{w['closest_approach_m']:.2f}"
             rms = "-" if w["cross_track_error_rms_m"] is None else f"{w['cross_track_error_rms_m']:.2f} m"
             mx = "-" if w["cross_track_error_max_m"] is None else f"{w['cross_track_error_max_m']:.2f} m"
             on = "-" if w["cross_track_error_rms_on_line_m"] is None else f"{w['cross_track_error_rms_on_line_m']:.2f} m"
-            lines.append(f"{w['item']:>4}  ({w['north_m']:>9.1f}, {w['east_m']:>9.1f}) m  "
-                         f"{'yes' if w['reached'] else 'NO':>7}  {t:>13}  {rms:>15}  {mx:>7}  {on:>11}")
+            lines.append(f"{w['item']:>4}  ({w['north_m']:>9.1f}, {w['east_m']:>9.1f}) m  {w['turn']:<10}  "
+                         f"{closest:>7} / {w['radius_m']:>5.1f} m  {'yes' if w['reached'] else 'NO':>6}  {t:>13}  "
+                         f"{rms:>15}  {mx:>7}  {on:>11}")
+        lines += [*textwrap.wrap(WAYPOINT_NOTES, 96)]
     return lines
 
 
@@ -277,21 +289,32 @@ def _estimate_error(cols: dict):
 def _track(ax, cols: dict, waypoints: list[dict], start: tuple[float, float] | None) -> None:
     import matplotlib.patches as patches
 
+    import numpy as np
+
     ax.plot(cols["east_m"], cols["north_m"], color="tab:blue", lw=1.2, label="track (truth)")
     prev = start
+    said_closest = False
     for w in waypoints:
         n, e = w["north_m"], w["east_m"]
         if prev is not None:
             ax.plot([prev[1], e], [prev[0], n], "--", color="grey", lw=0.8)
-        radius = w["radius_m"] or w.get("default_radius_m", 5.0)
-        ax.add_patch(patches.Circle((e, n), radius, fill=False, color="tab:red" if w["reached"] else "black"))
-        ax.plot(e, n, "o", color="tab:red" if w["reached"] else "black", ms=4)
-        ax.annotate(str(w["item"]), (e, n), textcoords="offset points", xytext=(5, 5), fontsize=8)
+        colour = "tab:red" if w["reached"] else "black"
+        ax.add_patch(patches.Circle((e, n), w["radius_m"], fill=False, color=colour, ls="-" if w["reached"] else "--"))
+        ax.plot(e, n, "o", color=colour, ms=4)
+        ax.annotate(f"{w['item']}" + ("" if w["reached"] else " missed"), (e, n), textcoords="offset points",
+                    xytext=(5, 5), fontsize=8, color=colour)
+        if w.get("closest_approach_t_s") is not None:  # the closest approach, joined to its waypoint
+            k = int(np.argmin(np.abs(cols["t_s"] - w["closest_approach_t_s"])))
+            ax.plot([e, cols["east_m"][k]], [n, cols["north_m"][k]], ":", color=colour, lw=0.8)
+            ax.plot(cols["east_m"][k], cols["north_m"][k], "x", color=colour, ms=5,
+                    label="closest approach" if not said_closest else None)
+            said_closest = True
         prev = (n, e)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
-    ax.set_title("track, waypoints and acceptance circles (red: reached)", fontsize=10)
+    ax.set_title("track, waypoints and acceptance circles (red: reached, the track came within the circle; "
+                 "black dashed: missed)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
 

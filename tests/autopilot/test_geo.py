@@ -62,3 +62,17 @@ def test_non_finite_angles_pass_through_for_the_caller_to_judge():
     assert wrap_180(math.inf) == math.inf and wrap_180(-math.inf) == -math.inf and math.isnan(wrap_180(math.nan))
     lat, lon = LocalFrame(10.0, 20.0).to_geodetic(0.0, math.inf)
     assert lat == 10.0 and lon == math.inf
+
+
+def test_the_wheel_over_distance_is_capped_at_a_turning_radius():
+    """R·tan(Δχ/2) before the corner, R = U/r (2 m/s at 0.1 rad/s: 20 m), for a course change of
+    up to 90°; past it R (a 177° turn back would be 12.7 R, and was capped at half the line only),
+    and never more than half of either line."""
+    from autopilot.guidance import LosState, wheel_over_m
+
+    line = LosState((0.0, 0.0), (400.0, 0.0))
+    for end, expected in (((400.0, 400.0), 20.0), ((600.0, 200.0 / math.sqrt(3)), 20.0 * math.tan(math.pi / 12)),
+                          ((0.0, 20.0), 20.0), ((400.0, 30.0), 15.0)):
+        turn = math.atan2(end[1], end[0] - 400.0)
+        assert wheel_over_m(line, end, 2.0, 0.1) == pytest.approx(expected), math.degrees(turn)
+    assert wheel_over_m(line, None, 2.0, 0.1) == 0.0

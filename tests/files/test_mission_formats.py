@@ -10,6 +10,7 @@ import math
 import struct
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -35,14 +36,17 @@ headings = st.builds(
     st.sampled_from([-1, 0, 1]),
 )
 waypoints = st.one_of(
-    st.builds(lambda la, lo, r, d, f: Waypoint(lat_deg=la, lon_deg=lo, radius_m=r, depth_m=d, altitude_frame=f),
+    st.builds(lambda la, lo, r, d, f, t: Waypoint(lat_deg=la, lon_deg=lo, radius_m=r, depth_m=d, altitude_frame=f,
+                                                  turn=t),
               # a latitude of 0 to MISSION_ITEM_INT's 1e-7° would make (0, 0) "no position" possible
               st.floats(-89, 89, **finite).filter(lambda x: round(x * 1e7) != 0), st.floats(-180, 180, **finite),
               st.one_of(st.none(), st.floats(0.5, 500, **finite)), st.floats(-100, 100, **finite),
-              st.sampled_from(["relative", "amsl"])),
-    st.builds(lambda n, e, r, d: Waypoint(north_m=n, east_m=e, radius_m=r, depth_m=d),
+              st.sampled_from(["relative", "amsl"]), st.sampled_from([None, "wheel_over"])),
+    # (an explicit turn: fly_over is MAVLink's pass radius 0, read back as GUID_WP_TURN's: see below)
+    st.builds(lambda n, e, r, d, t: Waypoint(north_m=n, east_m=e, radius_m=r, depth_m=d, turn=t),
               st.floats(-1e5, 1e5, **finite), st.floats(-1e5, 1e5, **finite),
-              st.one_of(st.none(), st.floats(0.5, 500, **finite)), st.floats(-100, 100, **finite)),
+              st.one_of(st.none(), st.floats(0.5, 500, **finite)), st.floats(-100, 100, **finite),
+              st.sampled_from([None, "wheel_over"])),
 )
 items = st.one_of(headings, waypoints, st.builds(SpeedChange, st.floats(0, 3, **finite)),
                   st.builds(Hold, st.floats(0.01, 1e5, **finite), st.sampled_from(["loiter_time", "delay"])))
@@ -403,3 +407,33 @@ def test_a_position_that_rounds_to_0_0_on_the_wire_is_no_position():
         with pytest.raises(MF.ItemError, match=r"\(and not 0, 0\)"):
             MF.from_item(MF.RawItem(16, 3, x=lat, y=lon))
     assert MF.from_item(MF.RawItem(16, 3, x=1e-7, y=0.0)).lat_deg == 1e-7  # one unit of 1e-7°: a position
+
+
+def test_a_waypoints_turn_is_mavlinks_pass_radius():
+    """MAV_CMD_NAV_WAYPOINT param 3, the pass radius: 0 ("pass through", what ground stations send)
+    is the vehicle's GUID_WP_TURN; any other ("pass by", either side) a wheel-over turn, written as
+    1. An explicit fly_over is written as 0, so it reads back as GUID_WP_TURN's (fly-over unless set)."""
+    wp = dict(lat_deg=36.81, lon_deg=-121.87)
+    assert MF.to_item(Waypoint(**wp, turn="wheel_over")).p3 == 1.0
+    assert MF.to_item(Waypoint(**wp)).p3 == MF.to_item(Waypoint(**wp, turn="fly_over")).p3 == 0.0
+    raw = MF.to_item(Waypoint(**wp))
+    for p3, turn in ((0.0, None), (20.0, "wheel_over"), (-15.0, "wheel_over")):
+        assert MF.from_item(replace(raw, p3=p3)).turn == turn, p3
+    yaml_back = MF.item_from_yaml("waypoint", {**MF.item_to_yaml(Waypoint(**wp, turn="fly_over"))["waypoint"],
+                                               "north_m": None, "east_m": None, "radius_m": None, "depth_m": 0.0,
+                                               "altitude_frame": "relative"})
+    assert yaml_back.turn == "fly_over"  # YAML holds all three
+
+
+def test_converting_an_explicit_fly_over_to_a_ground_station_file_says_what_it_becomes(tmp_path):
+    src, dst = tmp_path / "fo.yaml", tmp_path / "fo.plan"
+    src.write_text("items:\n  - waypoint: {north_m: 100, east_m: 0, turn: fly_over}\n"
+                   "  - waypoint: {north_m: 100, east_m: 50, turn: wheel_over}\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "convert", src, dst], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout == f"wrote 2 items to {dst}\n"
+    assert r.stderr == (f"auvemu: warning: {dst}: a QGroundControl .plan holds a mission's name, home and items only; "
+                        "not written: turn: fly_over of item 1 (written as pass radius 0, which a vehicle reads as its "
+                        "GUID_WP_TURN)\n")
+    items = json.loads(dst.read_text())["mission"]["items"]
+    assert [it["params"][2] for it in items] == [0.0, 1.0]

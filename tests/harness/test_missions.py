@@ -4,6 +4,7 @@ cross current, and the executor's semantics (holds, until-settled legs, resume, 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -263,8 +264,8 @@ def test_box_loop_mission():
 def test_a_speed_change_between_waypoints_keeps_the_line_and_the_wheel_over():
     """Regression: a speed change between two waypoints used to make the next leg start from
     where the vehicle was, and hid the next line from the wheel-over, so the turn overshot."""
-    items = [Waypoint(north_m=150, east_m=0), SpeedChange(1.5), Waypoint(north_m=150, east_m=150),
-             SpeedChange(1.8), Waypoint(north_m=0, east_m=150)]
+    items = [Waypoint(north_m=150, east_m=0, turn="wheel_over"), SpeedChange(1.5),
+             Waypoint(north_m=150, east_m=150, turn="wheel_over"), SpeedChange(1.8), Waypoint(north_m=0, east_m=150)]
     sim = mission_sim(items)
     sim.scheduler.run(until_s=400)
     ex = sim.firmware.mission_executor
@@ -272,3 +273,55 @@ def test_a_speed_change_between_waypoints_keeps_the_line_and_the_wheel_over():
     assert ex.paths[2].start == pytest.approx((150.0, 0.0)) and ex.paths[4].start == pytest.approx((150.0, 150.0))
     c = sim.recorder.columns()
     assert max(c["north_m"]) < 160.0  # wheel-over before the first corner: no overshoot past it
+
+
+# ---- fly-over and wheel-over waypoints (autopilot/guidance.py) ------------------------------------
+
+def test_a_waypoint_is_flown_over_before_the_turn_back():
+    """The issue's case: north 200 m, then back to (0, 10). The wheel-over turn of 0.1 switched at
+    north 100 m (half the line: a 177° course change) and its track never came within 70 m of
+    (200, 0), reported reached; flown over, the track passes within its 5 m radius, then turns."""
+    run = run_mission(replace(config.load(overrides={"bus.interface": "memory"}), mission=Mission((
+        Waypoint(north_m=200, east_m=0), Waypoint(north_m=0, east_m=10)))))
+    first, back = run.report["waypoints"]
+    assert first["turn"] == "fly_over" and first["radius_m"] == 5.0
+    assert first["reached"] and first["closest_approach_m"] <= 1.0  # on its line: measured 0.03 m
+    assert max(run.columns["north_m"]) >= 199.0
+    assert back["reached"] and back["closest_approach_m"] <= back["radius_m"]
+
+
+def test_a_waypoint_passed_outside_its_radius_is_reported_missed():
+    """A 40 m crossing after a fly-over turn of 26 m radius: the vehicle cannot settle on it and
+    passes its end abeam, outside 5 m. The report says NO (reached is the track within the
+    radius), a warning line says how close it came, and the vehicle said so in a STATUSTEXT."""
+    from bridge.tools.report import summary_lines
+
+    run = run_mission(replace(config.load(overrides={"bus.interface": "memory"}), mission=Mission((
+        Waypoint(north_m=100, east_m=0), Waypoint(north_m=100, east_m=40), Waypoint(north_m=0, east_m=40)))))
+    corner = run.report["waypoints"][1]
+    assert not corner["reached"] and corner["closest_approach_m"] > 5.0 and corner["time_to_reach_s"] is None
+    assert (f"warning     item 2 (waypoint) missed: the track came within {corner['closest_approach_m']:.1f} m of "
+            "it, outside its 5.0 m radius") in summary_lines(run.report)
+    said = [e.text for e in run.sim.firmware.events if e.text.startswith("Item 2: passed")]
+    assert len(said) == 1 and said[0].endswith("m from the waypoint, outside its 5 m radius")
+
+
+def test_wheel_over_is_a_parameter_and_a_waypoints_own_choice_and_never_overrides_an_explicit_radius():
+    """GUID_WP_TURN wheel_over turns early at every waypoint without its own `turn`: the 90°
+    corner's default radius widens to its wheel-over distance R·tan 45° = U/r (1.8 m/s at 4°/s:
+    25.8 m; the speed the firmware measures); an explicit radius_m 8 caps the early turn instead,
+    and the waypoint is judged by 8 m; a waypoint's own fly_over wins over the parameter."""
+    def corner(**wp):
+        items = (Waypoint(north_m=150, east_m=0, **wp), Waypoint(north_m=150, east_m=150))
+        run = run_mission(replace(config.load(overrides={"bus.interface": "memory",
+                                                         "autopilot.guidance.waypoint_turn": "wheel_over"}),
+                                  mission=Mission(items)))
+        return run.report["waypoints"][0]
+
+    default = corner()
+    assert default["turn"] == "wheel_over" and default["radius_m"] == pytest.approx(1.8 / math.radians(4), rel=0.03)
+    assert default["reached"] and default["closest_approach_m"] > 5.0  # it cut the corner
+    capped = corner(radius_m=8.0)
+    assert capped["turn"] == "wheel_over" and capped["radius_m"] == 8.0 and capped["reached"]
+    over = corner(turn="fly_over")
+    assert over["turn"] == "fly_over" and over["radius_m"] == 5.0 and over["closest_approach_m"] <= 1.0
