@@ -25,6 +25,10 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     except MissionFileError as e:
         raise UsageError(str(e)) from None
     defaults = config.load()
+    if home is None and file_home is None and kind_of(src) == "wpl" and kind_of(dst) != "wpl":
+        print(f"auvemu: warning: {src}: no home row (line 0 is a mission item, not a NAV_WAYPOINT home in "
+              f"MAV_FRAME_GLOBAL as ArduPilot and QGroundControl write it); {dst} gets the configuration's home "
+              f"{defaults.home_lat_deg:g}, {defaults.home_lon_deg:g}", file=sys.stderr)
     home = home or file_home or (defaults.home_lat_deg, defaults.home_lon_deg)
     try:
         atomic_write(dst, render(mission, kind_of(dst), home))

@@ -625,9 +625,9 @@ def load_mission_layer(path: str | Path) -> Layer:
 
 def read_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | None]:
     """A mission file of any format, and its home point if the file has one: YAML's home (or the
-    default configuration's), a .plan's plannedHomePosition (None if it has none); a WPL file has
-    none (see `bridge.files.mission.to_wpl`). MissionFileError for a ground-station file that
-    cannot be read, ConfigError for a YAML one."""
+    default configuration's), a .plan's plannedHomePosition, a WPL file's home row (None if it has
+    none: `bridge.files.mission.from_wpl`). MissionFileError for a ground-station file that cannot
+    be read, ConfigError for a YAML one."""
     if kind_of(path) == "yaml":
         cfg = load(mission=path)
         return cfg.mission, (cfg.home_lat_deg, cfg.home_lon_deg)
@@ -820,7 +820,8 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
             f"{src}: sensors.esc_status_rate_hz: {esc_rate:g} does not divide the loop rate of {rate} Hz; "
             f"allowed: {hint} Hz"
         )
-    name = tree["name"] or (Path(sources[-1]).stem if sources and sources[-1].endswith((".yaml", ".yml")) else "default")
+    files = [src for src in sources if src.endswith((".yaml", ".yml"))]  # not the command line's overrides
+    name = tree["name"] or (Path(files[-1]).stem if files else "default")
     return SimConfig(
         name=name,
         seed=tree["seed"],

@@ -418,9 +418,9 @@ def to_wpl(mission: Mission) -> str:
     """QGC WPL 110 with the mission's first item on line 0, not a home position: MAVProxy's wp load
     (1.8.75, pymavlink mavwp) uploads every line, line 0 as seq 0, and this vehicle flies seq 0
     (ArduPilot would overwrite it with home; auvemu does not), so a home line would be flown as an
-    extra first waypoint. A WPL file therefore has no home: read_mission returns None for it, and
-    its latitude/longitude waypoints are absolute (see `geodetic`). QGroundControl reads line 0 of
-    a WPL 110 file as its planned home, not as an item: use .plan files with QGC."""
+    extra first waypoint. A file written here therefore has no home row, and its latitude/longitude
+    waypoints are absolute (see `geodetic`). QGroundControl reads line 0 of a WPL 110 file as its
+    planned home, not as an item: use .plan files with QGC."""
     lines = ["QGC WPL 110"]
     for i, raw in enumerate(mission_items(mission)):
         params = _raw_to_params(raw)
@@ -430,9 +430,19 @@ def to_wpl(mission: Mission) -> str:
     return "\n".join(lines) + "\n"
 
 
-def from_wpl(text: str, source: str) -> Mission:
-    """Every line is a mission item, line 0 included (as MAVProxy uploads it and `wp save` writes
-    what this vehicle sent): see `to_wpl`."""
+def is_home_row(raw: RawItem) -> bool:
+    """Line 0 of a WPL file as ArduPilot (its mission's seq 0) and QGroundControl write their home:
+    a NAV_WAYPOINT in MAV_FRAME_GLOBAL (absolute altitude) with params 1 to 4 all 0. A waypoint this
+    vehicle sends or writes has param 4 (yaw) NaN, and its other items are no NAV_WAYPOINT."""
+    return (raw.command == CMD_NAV_WAYPOINT and raw.frame == FRAME_GLOBAL
+            and (raw.p1, raw.p2, raw.p3, raw.p4) == (0.0, 0.0, 0.0, 0.0))
+
+
+def from_wpl(text: str, source: str) -> tuple[Mission, tuple[float, float] | None]:
+    """The items and the home point: line 0 is home when it is a home row (`is_home_row`: files
+    from ArduPilot, Mission Planner, QGroundControl), else an item like every other line (as
+    MAVProxy uploads it and `wp save` writes what this vehicle sent; see `to_wpl`), and the file
+    has no home (None)."""
     lines = text.splitlines()
     if not lines or not lines[0].strip().startswith("QGC WPL 110"):
         raise MissionFileError(f"{source}:1: expected the header 'QGC WPL 110'")
@@ -452,7 +462,14 @@ def from_wpl(text: str, source: str) -> Mission:
         except ValueError:
             raise MissionFileError(f"{where}: {show(line.strip())}: fields must be numbers") from None
         raws.append((where, _raw_from_params(command, frame, params, bool(autocontinue), where)))
-    return Mission(_items_from_raw(raws))
+    home = None
+    if raws and is_home_row(raws[0][1]):
+        where, row = raws.pop(0)
+        if not (-90.0 <= row.x <= 90.0 and -180.0 <= row.y <= 180.0 and math.isfinite(row.x + row.y)):
+            raise MissionFileError(f"{where}: home {show(row.x)}, {show(row.y)}: expected latitude -90..90 and "
+                                   "longitude -180..180")
+        home = (row.x, row.y)
+    return Mission(_items_from_raw(raws)), home
 
 
 # ---- files ---------------------------------------------------------------------------------------
@@ -471,7 +488,7 @@ def kind_of(path: str | Path) -> str:
 
 def read_gcs_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | None]:
     """A ground station's mission file (.plan or WPL) and its home point if it has one: a .plan's
-    plannedHomePosition (None if it has none); a WPL file has none (see `to_wpl`). A YAML mission
+    plannedHomePosition, a WPL file's home row (`from_wpl`); None if it has none. A YAML mission
     is a configuration layer: `bridge.files.config.read_mission` reads every format."""
     kind = kind_of(path)
     if kind == "yaml":
@@ -482,7 +499,7 @@ def read_gcs_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | N
         raise MissionFileError(str(e)) from None
     if kind == "plan":
         return from_plan(text, str(path))
-    return from_wpl(text, str(path)), None
+    return from_wpl(text, str(path))
 
 
 class MissionStore:

@@ -130,21 +130,15 @@ def summary_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]
         lines += ["", "item  waypoint (north, east)     turn        closest / radius  reached  time to reach  "
                       "cross-track RMS  max     RMS on line"]
         for w in wps:
-            t = "-" if w["time_to_reach_s"] is None else f"{w['time_to_reach_s']:.1f} s"
-            closest = "-" if w["closest_approach_m"] is None else f"{w['closest_approach_m']:.2f}"
-            rms = "-" if w["cross_track_error_rms_m"] is None else f"{w['cross_track_error_rms_m']:.2f} m"
-            mx = "-" if w["cross_track_error_max_m"] is None else f"{w['cross_track_error_max_m']:.2f} m"
-            on = "-" if w["cross_track_error_rms_on_line_m"] is None else f"{w['cross_track_error_rms_on_line_m']:.2f} m"
             lines.append(f"{w['item']:>4}  ({w['north_m']:>9.1f}, {w['east_m']:>9.1f}) m  {w['turn']:<10}  "
-                         f"{closest:>7} / {w['radius_m']:>5.1f} m  {'yes' if w['reached'] else 'NO':>6}  {t:>13}  "
-                         f"{rms:>15}  {mx:>7}  {on:>11}")
+                         + _waypoint_cells(w))
         lines += [*textwrap.wrap(WAYPOINT_NOTES, 96)]
     return lines
 
 
 def compare_lines(runs, sensors: str = "mission") -> list[str]:
-    """`auvemu compare`'s table: every controller's legs on one mission, what the columns mean, and
-    the step each leg ran."""
+    """`auvemu compare`'s tables: every controller's legs and waypoints on one mission, what the
+    columns mean, and the step each leg ran."""
     first = runs[0]
     rep = first.report
     nav = {"mission": "the mission's", "ideal": "ideal", "realistic": "the NPS AUV II's realistic"}[sensors]
@@ -152,26 +146,52 @@ def compare_lines(runs, sensors: str = "mission") -> list[str]:
     for m in first.legs:
         step = m.get("step_deg")
         lines.append(f"item {m['item']}: to {m['heading_deg']:.1f}°" + ("" if step is None else f" (a {step:+.1f}° step)"))
-    lines += ["(sign): the law as printed, switching on sign(s); (sat): with a boundary layer, sat(s/Φ)", "",
-              f"{'controller':<19} {'item':>4} {'settle 2%':>9} {'settle 5%':>9} {'overshoot':>9} {'ss error':>9} "
-              f"{'rudder TV':>11} {'rudder max':>10} {'HF share':>8}"]
-    for r in runs:
-        for m in r.report["legs"]:
-            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
-                         f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
-                         f"{_signed_opt(m['steady_state_error_deg'], 4):>9} {_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
-                         f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
-    lines += ["", f"{'controller':<19} {'item':>4} {'settle 0.5%':>11} {'hold error RMS':>15} {'rudder rate RMS':>16} "
-                  f"{'estimate error RMS':>19}"]
-    for r in runs:
-        for m in r.report["legs"]:
-            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
-                         f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
-                         f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
-                         f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")
-    return lines + ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
+    lines.append("(sign): the law as printed, switching on sign(s); (sat): with a boundary layer, sat(s/Φ)")
+    if first.legs:
+        lines += ["", f"{'controller':<19} {'item':>4} {'settle 2%':>9} {'settle 5%':>9} {'overshoot':>9} "
+                      f"{'ss error':>9} {'rudder TV':>11} {'rudder max':>10} {'HF share':>8}"]
+        for r in runs:
+            for m in r.report["legs"]:
+                fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+                lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
+                             f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
+                             f"{_signed_opt(m['steady_state_error_deg'], 4):>9} "
+                             f"{_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
+                             f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
+        lines += ["", f"{'controller':<19} {'item':>4} {'settle 0.5%':>11} {'hold error RMS':>15} "
+                      f"{'rudder rate RMS':>16} {'estimate error RMS':>19}"]
+        for r in runs:
+            for m in r.report["legs"]:
+                fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+                lines.append(f"{r.report['controller']:<19} {m['item']:>4} "
+                             f"{fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
+                             f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
+                             f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
+                             f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")
+        lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
+    elif not rep.get("waypoints"):
+        lines += ["", "(no heading legs and no waypoints)"]
+    if rep.get("waypoints"):
+        lines += ["", f"{'controller':<19} {'item':>4} {'closest / radius':>17} {'reached':>7} {'time to reach':>13} "
+                      f"{'cross-track RMS':>15} {'max':>8} {'RMS on line':>11}"]
+        for r in runs:
+            for w in r.report.get("waypoints") or []:
+                lines.append(f"{r.report['controller']:<19} {w['item']:>4} {_waypoint_cells(w, ' ')}")
+        lines += [*textwrap.wrap(WAYPOINT_NOTES, 96)]
+    return lines
+
+
+def _waypoint_cells(w: dict, gap: str = "  ") -> str:
+    """A waypoint's figures in the tables: closest approach / radius, reached, time to reach, the
+    cross-track RMS, max and RMS on the line."""
+    def metres(x, width):
+        return f"{'-' if x is None else f'{x:.2f} m':>{width}}"
+
+    closest = "-" if w["closest_approach_m"] is None else f"{w['closest_approach_m']:.2f}"
+    t = "-" if w["time_to_reach_s"] is None else f"{w['time_to_reach_s']:.1f} s"
+    return gap.join([f"{closest:>7} / {w['radius_m']:>5.1f} m", f"{'yes' if w['reached'] else 'NO':>7}", f"{t:>13}",
+                     metres(w["cross_track_error_rms_m"], 15), metres(w["cross_track_error_max_m"], 8 if gap == " " else 7),
+                     metres(w["cross_track_error_rms_on_line_m"], 11)])
 
 
 def _pyplot():
@@ -364,8 +384,9 @@ def plot_compare(path: str | Path, runs: list[tuple[str, dict, bool]], title: st
     if lim > 0:
         ax[1].set_ylim(-lim, lim)
     ax[1].legend(fontsize=7, loc="upper right")
-    if runs:
-        ax[0].plot(runs[0][1]["t_s"], runs[0][1]["setpoint_deg"], "k--", lw=0.8, label="setpoint")
+    for label, cols, _ in runs:  # each controller's own: on waypoints the guidance steers each its own way
+        ax[0].plot(cols["t_s"], cols["setpoint_deg"], "--", color=colours[label], lw=0.8,
+                   label="setpoints (dashed)" if label == runs[0][0] else None)
     ax[0].set_ylabel("heading [°]")
     ax[0].set_title(title, fontsize=10)
     ax[0].legend(fontsize=8, loc="lower right")

@@ -437,3 +437,42 @@ def test_converting_an_explicit_fly_over_to_a_ground_station_file_says_what_it_b
                         "GUID_WP_TURN)\n")
     items = json.loads(dst.read_text())["mission"]["items"]
     assert [it["params"][2] for it in items] == [0.0, 1.0]
+
+
+ARDUPILOT_WPL = ("QGC WPL 110\n"
+                 "0\t1\t0\t16\t0\t0\t0\t0\t-35.363261\t149.165230\t584.090000\t1\n"  # ArduPilot's home row
+                 "1\t0\t3\t16\t0\t0\t0\t0\t-35.361354\t149.163033\t0.000000\t1\n"
+                 "2\t0\t3\t16\t0\t0\t0\t0\t-35.360000\t149.164000\t0.000000\t1\n")
+
+
+def test_a_wpl_files_home_row_is_its_home_not_an_item(tmp_path):
+    """ArduPilot and QGroundControl write their home on line 0 (NAV_WAYPOINT, MAV_FRAME_GLOBAL,
+    params 1-4 zero): it is the mission's home, and `mission convert` keeps it (it put Monterey's
+    there for a file at -35.36, 149.17, and auvemu then refused the file it wrote)."""
+    src, dst = tmp_path / "cmac.waypoints", tmp_path / "cmac.yaml"
+    src.write_text(ARDUPILOT_WPL)
+    mission, home = MF.read_gcs_mission(src)
+    assert home == (-35.363261, 149.16523) and len(mission.items) == 2
+    assert mission.items[0] == Waypoint(lat_deg=-35.361354, lon_deg=149.163033)
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "convert", src, dst], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and r.stderr == "" and r.stdout == f"wrote 2 items to {dst}\n"
+    assert "home:\n  lat_deg: -35.363261\n  lon_deg: 149.16523\n" in dst.read_text()
+    ok = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", dst, "--quiet", "--json"],
+                        capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr  # the file it wrote runs: its waypoints are near its home
+
+
+def test_a_wpl_file_without_a_home_row_says_whose_home_it_gets(tmp_path):
+    """A file auvemu (or MAVProxy's wp save from auvemu) wrote has its first item on line 0: it
+    stays an item, and the conversion says the output gets the configuration's home."""
+    src, dst = tmp_path / "ours.waypoints", tmp_path / "ours.yaml"
+    src.write_text(MF.to_wpl(Mission((Waypoint(lat_deg=36.81, lon_deg=-121.87),))))
+    mission, home = MF.read_gcs_mission(src)
+    assert home is None and len(mission.items) == 1
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", "convert", src, dst], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("wrote 1 item") and r.stdout.endswith(f" to {dst}\n")
+    assert r.stderr == (f"auvemu: warning: {src}: no home row (line 0 is a mission item, not a NAV_WAYPOINT home in "
+                        "MAV_FRAME_GLOBAL as ArduPilot and QGroundControl write it); "
+                        f"{dst} gets the configuration's home 36.803, -121.88\n")

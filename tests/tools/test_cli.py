@@ -592,3 +592,33 @@ def test_the_machine_during_a_real_time_run_is_its_cpu_shares_from_proc_stat(mon
     with bench.MachineDuring() as d:
         pass
     assert d.summary() is None
+
+
+def test_compare_on_a_waypoint_mission_shows_each_controllers_waypoints(tmp_path):
+    """It printed empty leg tables: now each controller's waypoint table, and no table without rows."""
+    f = tmp_path / "north.yaml"
+    f.write_text("plant: {model: linear}\nitems:\n  - waypoint: {north_m: 120, east_m: 0}\n")
+    out = auvemu("compare", f, "--quiet").stdout.splitlines()
+    assert out[0] == "mission north on linear, 50 Hz, the mission's navigation sensors"
+    assert not any(line.startswith("controller          item settle") for line in out)  # no legs: no leg tables
+    rows = [line.split() for line in out if line.split()[-1:] == ["m"] and " 1 " in line]
+    names = ["smc_paper (sign)", "smc_paper (sat)", "hosmc_paper (sign)", "hosmc_paper (sat)", "hosmc"]
+    assert [" ".join(r[:2]) if r[1].startswith("(") else r[0] for r in rows] == names
+    assert all(r[r.index("/") + 3] == "yes" for r in rows)  # closest / radius m, then reached
+
+
+def test_compare_plots_each_controllers_own_setpoint(monkeypatch):
+    """On waypoints each controller's guidance asks for its own heading: each run's setpoint is
+    drawn (dashed, in its colour), not the first run's for all."""
+    import numpy as np
+
+    from bridge.tools import report
+
+    figs = []
+    monkeypatch.setattr(report, "_save", lambda fig, path: figs.append(fig))
+    t = np.arange(0.0, 10.0, 0.1)
+    runs = [(f"c{i}", {"t_s": t, "heading_deg": t * i, "setpoint_deg": t * i + 1.0, "rudder_cmd_deg": 0 * t,
+                       "s": 0 * t}, False) for i in range(3)]
+    report.plot_compare("unused.png", runs, "title")
+    dashed = [line for line in figs[0].axes[0].lines if line.get_linestyle() == "--"]
+    assert [list(line.get_ydata()) for line in dashed] == [list(c["setpoint_deg"]) for _, c, _ in runs]
