@@ -71,10 +71,13 @@ def banner_lines(emu, mission_arg: str | None) -> list[str]:
         lines.append(f"parameters: none stored in {store.path}; values set from a ground station will be kept there")
     else:
         table = Params()
-        changed = {n: v for n, v in store.values.items() if emu.cfg.params.get(n) != v}
+        # a stored value the mission file or the command line overrules is not used (a warning said so)
+        changed = {n: v for n, v in store.values.items() if emu.cfg.params.get(n) != v and n not in emu.overruled}
         shown = ", ".join(f"{n} {table.definition(n).display(v)}" for n, v in changed.items())
-        same = len(store.values) - len(changed)
+        same = sum(1 for n, v in store.values.items() if emu.cfg.params.get(n) == v)
         also = f" ({same} more stored at the configuration's value)" if same else ""
+        if emu.overruled:  # the warning at start said why
+            also += f" ({', '.join(emu.overruled)} not used: the mission or the command line sets it)"
         if not changed:
             lines.append(f"parameters: {store.path}: no stored value differs from the configuration{also}")
         elif len(changed) <= 6:

@@ -908,6 +908,23 @@ def _source_of(layers_meta: list[tuple[str, dict]], dotted: str) -> str:
     return found
 
 
+def _override_layer(overrides: Mapping[str, Any]) -> Layer:
+    """Dotted-key overrides ({"autopilot.controller": "hosmc"}) as the layer "command line"."""
+    nested: dict = {}
+    for dotted, value in overrides.items():
+        node = nested
+        *head, last = dotted.split(".")
+        for k in head:
+            node = node.setdefault(k, {})
+        node[last] = value
+    return check_layer(nested, "command line")
+
+
+def override_params(overrides: Mapping[str, Any] | None) -> dict[str, float | int]:
+    """The firmware parameters that dotted-key overrides set ({PARAM_NAME: value})."""
+    return _override_layer(overrides).params if overrides else {}
+
+
 def load(
     config: str | Path | None = None,
     mission: str | Path | None = None,
@@ -924,14 +941,7 @@ def load(
     if mission is not None:
         layers.append(load_mission_layer(mission))
     if overrides:
-        nested: dict = {}
-        for dotted, value in overrides.items():
-            node = nested
-            *head, last = dotted.split(".")
-            for k in head:
-                node = node.setdefault(k, {})
-            node[last] = value
-        layers.append(check_layer(nested, "command line"))
+        layers.append(_override_layer(overrides))
     return assemble(layers)
 
 

@@ -45,6 +45,7 @@ class Prepared:
     run_cfg: config.SimConfig  # what runs: with the stored parameters
     store: ParamStore
     mission_store: Any  # bridge.files.mission.MissionStore
+    overruled: Mapping[str, float | int] = None  # stored values not used: the run's files or overrides set them
 
     @property
     def sysid(self) -> int:
@@ -58,11 +59,14 @@ class Prepared:
 def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Path | None = None,
             mission_file: str | Path | None = None, require_mission_items: bool = False,
             mission_label: object = None, fixed: Mapping[str, float | int] | None = None,
-            warn: Callable[[str], None] | None = None) -> Prepared:
+            warn: Callable[[str], None] | None = None,
+            fixed_by: str | Mapping[str, str] = "the fleet gives this vehicle") -> Prepared:
     """Read and check what a vehicle starts with: the mission store (loaded when no mission is
     given), the stored parameters (checked with the configuration). Raises MissionFileError or
     ParamFileError, one line naming the file. `fixed`: parameters the stored file may not change
-    (a fleet's system IDs); a stored value that differs is left out, with a warning."""
+    (a fleet's system IDs; a mission file's or the command line's explicit autopilot values); a
+    stored value that differs is left out (Prepared.overruled), with a warning saying who sets it
+    (`fixed_by`, or its entry for the parameter)."""
     from dataclasses import replace
 
     from bridge.files.mission import MissionFileError, MissionStore
@@ -88,10 +92,15 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
                 cfg = replace(cfg, mission=stored_mission, items_source=str(mission_store.path))
     store = ParamStore(params_file)
     stored = store.load()  # ParamFileError: a one-line message naming the file and line
+    from autopilot.params import BY_NAME
+
+    overruled = {}
     for name, value in (fixed or {}).items():
         if name in stored and stored[name] != value:
-            warn(f"{store.path}: {name} {stored[name]:g} is not used: the fleet gives this vehicle {value:g}")
-            del stored[name]
+            show = BY_NAME[name].display
+            who = fixed_by if isinstance(fixed_by, str) else fixed_by[name]
+            warn(f"{store.path}: {name} {show(stored[name])} is not used: {who} {show(value)}")
+            overruled[name] = stored.pop(name)
     run_cfg = cfg
     if stored:
         run_cfg = _with_params(cfg, stored)
@@ -99,7 +108,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
         if why:  # each stored value is valid, but not with this configuration
             raise ParamFileError(f"{store.path}: the stored parameters do not work with the configuration: "
                                  f"{why}; change or remove the file")
-    return Prepared(cfg, run_cfg, store, mission_store)
+    return Prepared(cfg, run_cfg, store, mission_store, overruled)
 
 
 def open_links(urls, sysid: int, compid: int, where: str | None = None) -> list:
@@ -145,8 +154,12 @@ class Emulator:
         """Everything that can refuse (configuration, stored files, MAVLink endpoints) is checked
         before a log file is opened: a refused start leaves what the user saved as it was."""
         cfg = config.load(config=config_file, mission=mission, overrides=overrides)
+        # what the mission file and the command line say explicitly wins over the stored file
+        by = {n: f"{mission}: autopilot: sets" for n in (config.load_mission_layer(mission).params if mission else {})}
+        by.update({n: "the command line sets" for n in config.override_params(overrides)})
         prep = prepare(cfg, mission_given=mission is not None, params_file=params_file, mission_file=mission_file,
-                       require_mission_items=require_mission_items, mission_label=mission)
+                       require_mission_items=require_mission_items, mission_label=mission,
+                       fixed={n: cfg.params[n] for n in by}, fixed_by=by)
         links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
         clock = LockstepClock() if speedup is None else WallClock(speedup)
         self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
@@ -166,6 +179,7 @@ class Emulator:
                start_mission, boot_unix_s: float | None = None) -> None:
         self.cfg = prep.cfg
         self.store = prep.store
+        self.overruled = dict(prep.overruled or {})
         self.mission_store = prep.mission_store
         try:
             self._open(prep.run_cfg, links, clock, log_dir, bus, signing_passphrase, keep_log, can_log,

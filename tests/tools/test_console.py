@@ -108,3 +108,27 @@ def test_a_paced_run_ends_with_its_real_time_record(tmp_path):
     last = r.stdout.splitlines()[-1]
     assert re.match(r"auvemu: loop 100 ticks, \d+ overruns? \(\d+ late ticks?\), worst tick start ", last), last
     assert "of a 2 ms period; control at most " in last and " of its 1 ms budget (wall time at 10x)" in last
+
+
+def test_a_mission_files_autopilot_value_wins_over_the_stored_file(tmp_path):
+    """The mission asks for hosmc and a stored CTL_TYPE 1 (hosmc_paper) flew: the file's explicit
+    autopilot: values (and the command line's) win; a warning names the stored value not used, the
+    banner lists only what the stored file does change, and the stored file is left as it was."""
+    import json
+
+    (tmp_path / "auvemu.parm").write_text("CTL_TYPE 1\nHSM_BETA 2\n")
+    mission = tmp_path / "m.yaml"
+    mission.write_text("autopilot: {controller: hosmc}\nitems:\n  - heading: {heading_deg: 10, hold_s: 5}\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "--lockstep", "--mission", mission, "--start",
+                        "--mission-store", "none", "--mavlink", "udpout:127.0.0.1:9", "--json"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["controller"] == "hosmc"
+    err = r.stderr.splitlines()
+    assert err[0] == f"auvemu: warning: auvemu.parm: CTL_TYPE hosmc_paper is not used: {mission}: autopilot: sets hosmc"
+    assert ("auvemu: parameters: auvemu.parm changes 1 from the configuration: HSM_BETA 2 (CTL_TYPE not used: the "
+            "mission or the command line sets it)") in err
+    assert (tmp_path / "auvemu.parm").read_text() == "CTL_TYPE 1\nHSM_BETA 2\n"
+    lines = run(tmp_path, "--controller", "smc_paper")  # the command line wins as well
+    assert lines[1] == ("auvemu: parameters: auvemu.parm changes 1 from the configuration: HSM_BETA 2 (CTL_TYPE not "
+                        "used: the mission or the command line sets it)")
