@@ -252,7 +252,7 @@ def test_run_mission_json_and_plot(tmp_path):
     assert report["mission"] == "paper_step" and set(report["legs"][0]) == LEG_KEYS
     assert report["legs"][0]["heading_deg"] == 2.0  # rounded, not 2.0000000000000027
     assert report["legs"][0]["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.5)
-    assert "auvemu: stopped at 61.0 s" in r.stderr
+    assert "auvemu: stopped at 60.0 s" in r.stderr  # the mission completed (60.01 s) before --duration 61
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -299,7 +299,7 @@ def test_a_leg_without_a_step_shows_dashes_not_never(tmp_path):
     f = tmp_path / "hold.yaml"
     f.write_text("name: hold\ninitial: {heading_deg: 30}\nitems:\n  - heading: {heading_deg: 30, hold_s: 20}\n")
     r = auvemu("mission", f)
-    row = next(line for line in r.stdout.splitlines() if line.startswith("  1 "))
+    row = next(line for line in r.stdout.splitlines() if line.startswith("   1 "))  # item 1
     assert "never" not in row and row.split()[2:5] == ["-", "-", "-"]
     leg = json.loads(auvemu("mission", f, "--json").stdout)["legs"][0]
     assert leg["settling_time_2pct_s"] is None and leg["overshoot_pct"] is None
