@@ -17,7 +17,8 @@ sensors:
   # nav: the vehicle file's navigation sensor (realistic; see vehicles/nps_auv2.yaml)
   esc_status_rate_hz: null   # null: the fastest rate of at least 10 Hz that divides the loop rate
 
-initial: {heading_deg: 0.0, north_m: 0.0, east_m: 0.0, sway_mps: 0.0, yaw_rate_dps: 0.0, rudder_deg: 0.0}
+initial: {heading_deg: 0.0, north_m: 0.0, east_m: 0.0, sway_mps: 0.0, yaw_rate_dps: 0.0, rudder_deg: 0.0,
+          surge_mps: 0.0}   # at rest, as SITL starts (the linear model: always plant.surge_speed_mps)
 
 autopilot:
   rate_hz: 50

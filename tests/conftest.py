@@ -16,6 +16,10 @@ PAPER_STEP = MISSIONS / "paper_step.yaml"
 # The paper's ideal navigation sensor (the vehicle's default set is realistic: config/vehicles/
 # nps_auv2.yaml), for tests of what noise would hide: protocol round trips to a hundredth of a
 # degree, the paper's 2 % band of a 2° step
+# A vehicle under way at the cruise speed the design model holds at (plant.surge_speed_mps): the
+# vehicle starts at rest unless its configuration says so (initial.surge_mps, default 0, as SITL),
+# and these tests fly one that is already moving, as the shipped missions do.
+UNDER_WAY = {"initial.surge_mps": 1.8}
 IDEAL_NAV = {"heading_noise_deg": 0, "yaw_rate_noise_dps": 0, "velocity_noise_mps": 0, "position_noise_m": 0,
              "yaw_rate_bias_dps": 0, "yaw_rate_bias_walk": 0, "heading_resolution_deg": 0,
              "yaw_rate_resolution_dps": 0, "velocity_resolution_mps": 0, "position_resolution_m": 0,

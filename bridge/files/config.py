@@ -218,6 +218,9 @@ SCHEMA: dict = {
         "sway_mps": Leaf("float", 0.0, -3.0, 3.0, "m/s"),
         "yaw_rate_dps": Leaf("float", 0.0, -30.0, 30.0, "deg/s"),
         "rudder_deg": Leaf("float", 0.0, -45.0, 45.0, "deg"),
+        "surge_mps": Leaf("float", 0.0, 0.0, 3.0, "m/s",
+                          doc="0: at rest, as ArduPilot SITL starts; the linear model has no surge dynamics and "
+                              "always moves at plant.surge_speed_mps"),
     },
     "duration_s": Leaf("float", None, 0.01, 1e7, "s", nullable=True,
                        doc="until the mission ends; auvemu run: until Ctrl-C"),
@@ -341,6 +344,7 @@ class InitialState:
     sway_mps: float = 0.0
     yaw_rate_radps: float = 0.0
     rudder_rad: float = 0.0
+    surge_mps: float = 0.0  # at rest (the linear model: its constant surge, plant.surge_speed_mps)
 
 
 @dataclass(frozen=True)
@@ -797,6 +801,7 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
     initial = InitialState(
         math.radians(ini["heading_deg"]), ini["north_m"], ini["east_m"], ini["sway_mps"],
         math.radians(ini["yaw_rate_dps"]), math.radians(ini["rudder_deg"]),
+        pl["surge_speed_mps"] if pl["model"] == "linear" else ini["surge_mps"],
     )
     # Every parameter's value: the table's defaults, except that the firmware's rudder travel and
     # servo full scale, cruise speed and ESC full scale, and its navigation filter's measurement
@@ -908,7 +913,7 @@ def _source_of(layers_meta: list[tuple[str, dict]], dotted: str) -> str:
     return found
 
 
-def _override_layer(overrides: Mapping[str, Any]) -> Layer:
+def override_layer(overrides: Mapping[str, Any]) -> Layer:
     """Dotted-key overrides ({"autopilot.controller": "hosmc"}) as the layer "command line"."""
     nested: dict = {}
     for dotted, value in overrides.items():
@@ -922,7 +927,7 @@ def _override_layer(overrides: Mapping[str, Any]) -> Layer:
 
 def override_params(overrides: Mapping[str, Any] | None) -> dict[str, float | int]:
     """The firmware parameters that dotted-key overrides set ({PARAM_NAME: value})."""
-    return _override_layer(overrides).params if overrides else {}
+    return override_layer(overrides).params if overrides else {}
 
 
 def load(
@@ -941,7 +946,7 @@ def load(
     if mission is not None:
         layers.append(load_mission_layer(mission))
     if overrides:
-        layers.append(_override_layer(overrides))
+        layers.append(override_layer(overrides))
     return assemble(layers)
 
 

@@ -294,16 +294,7 @@ def _given_path(own: dict, key: str, base_dir: Path) -> str | None:
 
 
 def _override_layer(overrides: Mapping[str, Any] | None):
-    if not overrides:
-        return None
-    nested: dict = {}
-    for dotted, value in overrides.items():
-        node = nested
-        *head, last = dotted.split(".")
-        for k in head:
-            node = node.setdefault(k, {})
-        node[last] = value
-    return config.check_layer(nested, "command line")
+    return config.override_layer(overrides) if overrides else None
 
 
 # ---------------------------------------------------------------------------------------------

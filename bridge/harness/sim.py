@@ -102,7 +102,8 @@ class PlantBoard:
         self.plant = cfg.plant  # the physics in effect: the servo's and ESC's settings (param GetSet) change it
         ini = cfg.initial
         self.state: PlantState = initial_state(
-            cfg.plant, ini.heading_rad, ini.north_m, ini.east_m, ini.sway_mps, ini.yaw_rate_radps, ini.rudder_rad
+            cfg.plant, ini.heading_rad, ini.north_m, ini.east_m, ini.sway_mps, ini.yaw_rate_radps, ini.rudder_rad,
+            ini.surge_mps,
         )
         self.env: Environment = cfg.environment
         self.rudder_stuck_rad: float | None = None

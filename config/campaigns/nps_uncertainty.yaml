@@ -12,7 +12,7 @@ mission:
   - name: step_30
     vehicle: ../vehicles/nps_auv2.yaml
     seed: 1
-    initial: {heading_deg: 0}
+    initial: {heading_deg: 0, surge_mps: 1.8}   # under way at the cruise speed
     items:
       - heading: {heading_deg: 30, hold_s: 90}
   - ../missions/lawnmower.yaml

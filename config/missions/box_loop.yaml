@@ -10,7 +10,7 @@ seed: 1
 vehicle: ../vehicles/nps_auv2.yaml
 environment:
   current: {speed_mps: 0.1, direction_deg: 90}
-initial: {heading_deg: 0, north_m: 0, east_m: 0}
+initial: {heading_deg: 0, north_m: 0, east_m: 0, surge_mps: 1.8}   # under way at the cruise speed
 items:
   - waypoint: {north_m: 200, east_m: 0}
   - waypoint: {north_m: 200, east_m: 200}

@@ -7,7 +7,7 @@
 name: heading_steps
 seed: 1
 vehicle: ../vehicles/nps_auv2.yaml
-initial: {heading_deg: 0}
+initial: {heading_deg: 0, surge_mps: 1.8}   # under way at the speed the design model holds at
 items:
   - heading: {heading_deg: 10, hold_s: 40}
   - heading: {heading_deg: -20, hold_s: 50}

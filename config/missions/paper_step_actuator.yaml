@@ -12,6 +12,7 @@ autopilot:
   rate_hz: 100
   controller: hosmc_paper
   hosmc_paper: {switching: sat}
+initial: {surge_mps: 1.8}   # the speed eq. (19) is linearised at (the linear model's always)
 items:
   - heading: {heading_deg: 2, hold_s: 60}
 sensors:                     # ideal navigation, as in the paper (the vehicle's default set is realistic)

@@ -9,6 +9,6 @@
 name: realistic_step
 seed: 1
 vehicle: ../vehicles/nps_auv2.yaml
-initial: {heading_deg: 0}
+initial: {heading_deg: 0, surge_mps: 1.8}   # under way at the speed the design model holds at
 items:
   - heading: {heading_deg: 20, hold_s: 120}

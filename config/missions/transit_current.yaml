@@ -10,7 +10,7 @@ vehicle: ../vehicles/nps_auv2.yaml
 home: {lat_deg: 36.8030, lon_deg: -121.8800}
 environment:
   current: {speed_mps: 0.25, direction_deg: 315}
-initial: {heading_deg: 45}
+initial: {heading_deg: 45, surge_mps: 1.8}   # under way at the cruise speed
 items:
   - speed: {speed_mps: 1.8}
   - waypoint: {lat_deg: 36.8050, lon_deg: -121.8775, radius_m: 8}

@@ -103,7 +103,7 @@ def test_a_guided_turn_the_long_way_is_logged_as_that_turn():
     says the direction while that setpoint stands, and the log's setpoint is +350° throughout the
     turn, not −10° jumping to 350° when the heading passes 170°; the next setpoint, the shorter
     way, is logged within 180° of the heading again."""
-    with Emulator(mavlink=[], params_file=None, keep_log=True) as emu:
+    with Emulator(mavlink=[], params_file=None, keep_log=True, overrides={"initial.surge_mps": 1.8}) as emu:
         fw = emu.firmware
         emu.step(0.1)
         assert fw.set_mode(ModeId.GUIDED, emu.now_s) is None and fw.arm(emu.now_s) is None

@@ -23,7 +23,7 @@ from bridge.mavlink.dialect import mavlink as M
 from bridge.mavlink.vehicle import ascii_text
 from bridge.bus.nodes import NavNoise
 from bridge.harness.fixtures import MavClient
-from conftest import MISSIONS, FakeWall
+from conftest import MISSIONS, UNDER_WAY, FakeWall
 
 TICK = 0.02
 
@@ -36,7 +36,7 @@ BITS = {
 
 @pytest.fixture
 def vehicle():
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"]) as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], overrides=UNDER_WAY) as emu:
         emu.step(0.1)
         c = MavClient(emu)
         assert c.wait("HEARTBEAT") is not None
@@ -278,7 +278,7 @@ def test_a_fault_event_for_the_wrong_node_is_refused(vehicle):
 @pytest.mark.parametrize("mode", ["GUIDED", "AUTO"])
 def test_gcs_link_lost_while_armed_holds_heading_and_recovers(tmp_path, mode):
     mission = MISSIONS / "heading_steps.yaml" if mode == "AUTO" else None
-    with Emulator(mission=mission, mavlink=["tcpin:127.0.0.1:0"]) as emu:
+    with Emulator(mission=mission, overrides=UNDER_WAY, mavlink=["tcpin:127.0.0.1:0"]) as emu:
         emu.step(0.1)
         c = MavClient(emu)
         c.wait("HEARTBEAT")
@@ -325,7 +325,7 @@ def test_gcs_link_lost_while_armed_holds_heading_and_recovers(tmp_path, mode):
 def test_a_task_over_its_budget_is_reported_and_the_loop_catches_up_without_a_burst():
     from autopilot.scheduler import Task, WallClock
 
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], speedup=1.0) as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], overrides=UNDER_WAY, speedup=1.0) as emu:
         wall = FakeWall()
         emu.sim.scheduler.clock = WallClock(1.0, sleep=wall.sleep, now=wall.now)
         starts: list[float] = []
@@ -357,7 +357,7 @@ def test_a_slow_tick_in_lockstep_is_not_an_overrun():
     """Budgets are real-time deadlines: in lockstep nothing waits on a slow task, nothing is said."""
     from autopilot.scheduler import Task
 
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"]) as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], overrides=UNDER_WAY) as emu:
         wall = FakeWall()
         emu.sim.scheduler.clock.now = wall.now  # the stopwatch the scheduler times its tasks with
         emu.add_task(Task("slow", 50, lambda t: setattr(wall, "t", wall.t + 0.1), budget_s=0.005))
@@ -377,7 +377,7 @@ def test_a_full_disk_stops_the_logs_not_the_vehicle(tmp_path):
     logs.mkdir()
     for name in ("run.csv", "mavlink.tlog"):
         (logs / name).symlink_to("/dev/full")
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], log_dir=logs) as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], overrides=UNDER_WAY, log_dir=logs) as emu:
         emu.step(0.1)
         c = MavClient(emu)
         c.wait("HEARTBEAT")
@@ -396,7 +396,7 @@ def test_a_full_disk_stops_the_logs_not_the_vehicle(tmp_path):
 def test_an_unwritable_log_directory_still_flies_and_says_so(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], log_dir=blocker / "logs") as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], overrides=UNDER_WAY, log_dir=blocker / "logs") as emu:
         c = MavClient(emu)  # connected from the first tick: it hears the message
         c.wait("HEARTBEAT")
         c.step(0.1)
@@ -410,7 +410,7 @@ def test_an_unwritable_log_directory_still_flies_and_says_so(tmp_path):
 
 
 def test_working_logs_are_reported_healthy(tmp_path):
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], log_dir=tmp_path / "logs") as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], overrides=UNDER_WAY, log_dir=tmp_path / "logs") as emu:
         c = MavClient(emu)
         c.wait("HEARTBEAT")
         c.step(3.0)

@@ -109,7 +109,7 @@ def test_a_message_for_a_system_nobody_has_gets_nothing_is_counted_and_breaks_no
 def test_a_setpoint_to_vehicle_two_turns_it_alone(auvemu_fleet, fleet_client):
     guided_and_armed(fleet_client, 2)
     assert fleet_client.command(M.MAV_CMD_CONDITION_YAW, 30, 0, 0, 0, sysid=2).result == M.MAV_RESULT_ACCEPTED
-    fleet_client.step(30.0)
+    fleet_client.step(90.0)  # from rest (the fixture's vehicles start at rest): the turn waits for speed
     assert abs(fleet_client.heading_deg(sysid=2) - 30) < 0.5
     assert abs(math.degrees(auvemu_fleet[1].plant_state.psi) - 30) < 0.5
     for emu in (auvemu_fleet[0], auvemu_fleet[2]):

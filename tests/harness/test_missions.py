@@ -13,7 +13,7 @@ from autopilot.modes import ModeId
 from bridge.files import config
 from bridge.harness.runner import run_mission
 from bridge.harness.sim import Simulation
-from conftest import IDEAL_NAV, MISSIONS
+from conftest import IDEAL_NAV, MISSIONS, UNDER_WAY
 
 SURVEY_LINES = (1, 3, 5, 7)  # the lawnmower's 250 m lines (item numbers); 2, 4, 6 are the 60 m crossings
 
@@ -124,7 +124,7 @@ def test_transit_in_a_cross_current():
 
 
 def mission_sim(items, **ov) -> Simulation:
-    cfg = config.load(overrides={"bus.interface": "memory", **ov})
+    cfg = config.load(overrides={"bus.interface": "memory", **UNDER_WAY, **ov})
     from dataclasses import replace
 
     sim = Simulation(replace(cfg, mission=Mission(tuple(items))))
@@ -199,7 +199,7 @@ def test_a_leg_that_turns_the_long_way_is_measured_and_logged_as_that_turn():
     """`direction: cw` to 350° from 0°: the metrics follow the 350° turn that was asked for (a
     +350° step, not −10° with an overshoot of 1 799 %), and the log's setpoint, which the plots
     draw, is 350° from the leg's first tick to its end instead of jumping from −10° halfway round."""
-    cfg = config.load(overrides={"bus.interface": "memory"})
+    cfg = config.load(overrides={"bus.interface": "memory", **UNDER_WAY})
     from dataclasses import replace
 
     run = run_mission(replace(cfg, mission=Mission((HeadingLeg(350.0, hold_s=120.0, direction=1),))))
@@ -281,7 +281,7 @@ def test_a_waypoint_is_flown_over_before_the_turn_back():
     """The issue's case: north 200 m, then back to (0, 10). The wheel-over turn of 0.1 switched at
     north 100 m (half the line: a 177° course change) and its track never came within 70 m of
     (200, 0), reported reached; flown over, the track passes within its 5 m radius, then turns."""
-    run = run_mission(replace(config.load(overrides={"bus.interface": "memory"}), mission=Mission((
+    run = run_mission(replace(config.load(overrides={"bus.interface": "memory", **UNDER_WAY}), mission=Mission((
         Waypoint(north_m=200, east_m=0), Waypoint(north_m=0, east_m=10)))))
     first, back = run.report["waypoints"]
     assert first["turn"] == "fly_over" and first["radius_m"] == 5.0
@@ -296,7 +296,7 @@ def test_a_waypoint_passed_outside_its_radius_is_reported_missed():
     radius), a warning line says how close it came, and the vehicle said so in a STATUSTEXT."""
     from bridge.tools.report import summary_lines
 
-    run = run_mission(replace(config.load(overrides={"bus.interface": "memory"}), mission=Mission((
+    run = run_mission(replace(config.load(overrides={"bus.interface": "memory", **UNDER_WAY}), mission=Mission((
         Waypoint(north_m=100, east_m=0), Waypoint(north_m=100, east_m=40), Waypoint(north_m=0, east_m=40)))))
     corner = run.report["waypoints"][1]
     assert not corner["reached"] and corner["closest_approach_m"] > 5.0 and corner["time_to_reach_s"] is None
@@ -325,3 +325,25 @@ def test_wheel_over_is_a_parameter_and_a_waypoints_own_choice_and_never_override
     assert capped["turn"] == "wheel_over" and capped["radius_m"] == 8.0 and capped["reached"]
     over = corner(turn="fly_over")
     assert over["turn"] == "fly_over" and over["radius_m"] == 5.0 and over["closest_approach_m"] <= 1.0
+
+
+def test_the_vehicle_starts_at_rest_unless_its_configuration_says_otherwise():
+    """As ArduPilot SITL: at rest, propeller stopped, and a disarmed vehicle stays there (it used to
+    start at 1.8 m/s and coast down); initial.surge_mps starts it under way at its trim propeller
+    speed; the linear model has no surge dynamics and moves at plant.surge_speed_mps whatever it says."""
+    from bridge.api import Emulator
+
+    with Emulator(mavlink=[], params_file=None) as emu:
+        s = emu.plant_state
+        assert (s.u, s.prop) == (0.0, 0.0)
+        emu.step(10.0)
+        assert not emu.firmware.armed and emu.plant_state.u == 0.0 and emu.plant_state.north_m == 0.0
+    under_way = Simulation(config.load(overrides={"bus.interface": "memory", "initial.surge_mps": 1.8})).board.state
+    assert under_way.u == 1.8 and under_way.prop == pytest.approx(1.8 / 0.012)
+    linear = Simulation(config.load(overrides={"bus.interface": "memory", "plant.model": "linear",
+                                               "initial.surge_mps": 0.0})).board.state
+    assert linear.u == 1.8
+    # armed from rest, the propeller brings it to the cruise speed (surge time constant about 40 s)
+    sim = mission_sim([Hold(200.0)], **{"initial.surge_mps": 0.0})
+    sim.scheduler.run(until_s=200)
+    assert sim.board.state.u == pytest.approx(1.8, abs=0.05)

@@ -18,7 +18,7 @@ from bridge.files import config
 from bridge.files import params as paramfile
 from bridge.harness.fixtures import MavClient
 from bridge.mavlink.dialect import mavlink as M
-from conftest import IDEAL_NAV, ROOT
+from conftest import IDEAL_NAV, ROOT, UNDER_WAY
 
 NOISE_PARAMS = ("EST_HDG_NOISE", "EST_RATE_NOISE", "EST_VEL_NOISE", "EST_POS_NOISE", "EST_GBIAS_RW",
                 "EST_YACC_NOISE", "EST_ACC_NOISE", "EST_DIST_RW", "EST_SWAY_RW")
@@ -26,7 +26,7 @@ NOISE_PARAMS = ("EST_HDG_NOISE", "EST_RATE_NOISE", "EST_VEL_NOISE", "EST_POS_NOI
 
 @pytest.fixture
 def vehicle(tmp_path):
-    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "v.parm") as emu:
+    with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "v.parm", overrides=UNDER_WAY) as emu:
         emu.step(0.1)
         c = MavClient(emu)
         try:

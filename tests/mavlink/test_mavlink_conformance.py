@@ -18,14 +18,14 @@ from autopilot.modes import ModeId
 from bridge.api import Emulator
 from bridge.mavlink.dialect import mavlink as M
 from bridge.harness.fixtures import MavClient
-from conftest import IDEAL_NAV
+from conftest import IDEAL_NAV, UNDER_WAY
 
 
 @pytest.fixture
 def auvemu_vehicle(tmp_path):
     """The plugin's vehicle (bridge.harness.fixtures), with ideal navigation."""
     with Emulator(mavlink=["tcpin:127.0.0.1:0"], params_file=tmp_path / "auvemu.parm",
-                  overrides={f"sensors.nav.{k}": v for k, v in IDEAL_NAV.items()}) as emu:
+                  overrides={**UNDER_WAY, **{f"sensors.nav.{k}": v for k, v in IDEAL_NAV.items()}}) as emu:
         emu.step(0.1)  # hear the bus nodes
         yield emu
 
