@@ -22,13 +22,14 @@ Switching to the next line. A fly-over waypoint (the default, GUID_WP_TURN) is f
 vehicle switches when it comes abeam of it (x_e ≥ the segment's length), at its closest approach on
 the line, and the turn begins there; the acceptance radius judges whether it passed close enough
 (the report's `reached`), and a missed circle never makes it loop back. (Switching on entering the
-circle would turn radius_m early, and end a mission radius_m short of its last waypoint.) A wheel-over waypoint starts the turn onto the next line at the wheel-over point,
-R·tan(Δχ/2) before the corner, with R = U/r the radius of a turn at GUID_TURN_RATE and Δχ the
-change of course: the vehicle then rolls out onto the next line instead of overshooting it by its
-turning radius (a standard of marine track control; Fossen 2021, sect. 12.4, waypoint switching),
-and cuts the corner by R(1/cos(Δχ/2) − 1). Δχ counts up to 90° only: past it tan(Δχ/2) grows without
-bound (11.4 R at 170°) while no early turn can roll out onto a line that doubles back, so the
-wheel-over distance is at most R (26 m at 1.8 m/s and 4°/s), and at most half of either line.
+circle would turn radius_m early, and end a mission radius_m short of its last waypoint.) A
+wheel-over waypoint starts the turn onto the next line at the wheel-over point, R·tan(Δχ/2) before
+the corner, with R = U/r the radius of a turn at GUID_TURN_RATE and Δχ the change of course: the
+vehicle then rolls out onto the next line instead of overshooting it by its turning radius (a
+standard of marine track control; Fossen 2021, sect. 12.4, waypoint switching), and cuts the corner
+by R(1/cos(Δχ/2) − 1). Δχ counts up to 90° only: past it tan(Δχ/2) grows without bound (11.4 R at
+170°) while no early turn can roll out onto a line that doubles back, so the wheel-over distance is
+at most R (26 m at 1.8 m/s and 4°/s), and at most half of either line.
 """
 
 from __future__ import annotations

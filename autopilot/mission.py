@@ -7,9 +7,9 @@ WPL files all convert to and from it (bridge/files/mission.py), one item for one
                  the item, or (hold_s None) until settled within MIS_SETTLE_DEG for MIS_SETTLE_S
     Waypoint     MAV_CMD_NAV_WAYPOINT: line-of-sight guidance along the line from the previous
                  waypoint (speed changes between them do not count; after a hold or a heading
-                 leg, and for the first, from where the vehicle is), until inside the acceptance
-                 circle or abeam of the waypoint (fly-over), or at the wheel-over point for the
-                 next line (wheel-over; autopilot/guidance.py)
+                 leg, and for the first, from where the vehicle is), until abeam of the waypoint
+                 (fly-over), or at the wheel-over point for the next line (wheel-over;
+                 autopilot/guidance.py); its acceptance radius judges how close it came
     SpeedChange  MAV_CMD_DO_CHANGE_SPEED: the cruise speed from now on (None: no change, MAVLink's −1)
     Hold         MAV_CMD_NAV_LOITER_TIME or MAV_CMD_NAV_DELAY: hold the heading it had, hold_s seconds
 
@@ -64,9 +64,9 @@ class Waypoint:
     north_m: float | None = None
     east_m: float | None = None
     radius_m: float | None = None  # acceptance radius (None: GUID_WP_RADIUS)
-    turn: str | None = None  # "fly_over" or "wheel_over" (None: GUID_WP_TURN)
     depth_m: float = 0.0  # carried for the ground station; the vehicle runs at constant depth
     altitude_frame: str = "relative"  # global positions: altitude relative to home, or "amsl"
+    turn: str | None = None  # "fly_over" or "wheel_over" (None: GUID_WP_TURN)
 
     @property
     def local(self) -> bool:
@@ -235,7 +235,7 @@ class MissionExecutor:
                     return sp
                 if self.los.distance_m > radius + 1e-9:
                     fw.event(now_s, "warning", f"Item {item_number(self.index)}: passed {self.los.distance_m:.1f} m "
-                                               f"from the waypoint, outside its {radius:g} m radius")
+                                               f"from the waypoint, outside its {radius:.3g} m radius")
             elif isinstance(item, SpeedChange) and item.speed_mps is not None:
                 why = fw.set_speed(item.speed_mps, now_s)
                 if why:

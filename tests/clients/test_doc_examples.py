@@ -31,7 +31,7 @@ def test_the_readme_quickstart_script_flies_the_vehicle_and_its_heartbeats_arm_t
     (script,) = python_blocks("README.md")
     port = free_port()
     code = substituted(script, "tcp:127.0.0.1:5760", f"tcp:127.0.0.1:{port}")
-    code = substituted(code, "range(30)", "range(8)")  # 8 of its seconds are 32 of the vehicle's
+    code = substituted(code, "range(70)", "range(18)")  # 18 of its seconds are 72 of the vehicle's
     v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", speedup=4.0, duration=100.0)
     try:
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
@@ -43,8 +43,9 @@ def test_the_readme_quickstart_script_flies_the_vehicle_and_its_heartbeats_arm_t
     assert lines[:3] == ["MAV_CMD_DO_SET_MODE MAV_RESULT_ACCEPTED", "MAV_CMD_COMPONENT_ARM_DISARM MAV_RESULT_ACCEPTED",
                          "MAV_CMD_CONDITION_YAW MAV_RESULT_ACCEPTED"]
     headings = [int(re.fullmatch(r" ?\d+ s  heading (\d+)°", line).group(1)) for line in lines[3:]]
-    assert len(headings) == 8
-    assert headings[0] < 45 and 80 <= headings[-1] <= 95  # turning to 090° at 5°/s, seen once a second
+    assert len(headings) == 18
+    # from rest (as SITL starts) the turn gathers pace with the speed: on 090° after about 60 s
+    assert headings[0] < 45 and 80 <= headings[-1] <= 95
     assert "INFO      Armed" in out and " GUIDED " in out
     # its heartbeats started the ground-station watch: when it went away, the failsafe took over
     assert re.search(r"CRITICAL  Failsafe: ground station lost for 5\.\d s", out), out[-3000:]
