@@ -242,8 +242,10 @@ def test_mission_convert_names_what_the_output_format_cannot_hold(tmp_path):
     r = auvemu("mission", "convert", plan, wpl)
     assert r.stderr == (f"auvemu: warning: {wpl}: a WPL 110 file holds a mission's items only (its waypoints as "
                         "latitude/longitude), no name or home; not written: home, name\n")
-    r = auvemu("mission", "convert", wpl, tmp_path / "w.plan")
-    assert r.stderr == ""
+    r = auvemu("mission", "convert", wpl, tmp_path / "w.plan")  # a WPL file auvemu wrote has no home row
+    assert r.stderr == (f"auvemu: warning: {wpl}: no home row (line 0 is a mission item, not a NAV_WAYPOINT home in "
+                        f"MAV_FRAME_GLOBAL as ArduPilot and QGroundControl write it); {tmp_path / 'w.plan'} gets the "
+                        "configuration's home 36.803, -121.88\n")
     minimal = tmp_path / "min.yaml"
     minimal.write_text("items:\n  - heading: {heading_deg: 30, hold_s: 60}\n")
     assert auvemu("mission", "convert", minimal, tmp_path / "min.plan").stderr == ""

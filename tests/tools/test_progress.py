@@ -72,7 +72,7 @@ def test_a_bar_is_drawn_when_stdout_and_stderr_are_terminals(short_mission):
     assert rc == 0
     assert "mission short: " in shown and "100%|" in shown and "20/20 s simulated" in shown
     assert "× real time" in shown
-    assert "leg  heading" in shown  # the report follows the bar
+    assert "item  heading" in shown  # the report follows the bar
 
 
 def test_no_bar_when_stdout_is_not_a_terminal_and_json_stays_clean(short_mission):
@@ -84,17 +84,17 @@ def test_no_bar_when_stdout_is_not_a_terminal_and_json_stays_clean(short_mission
 def test_no_bar_when_stderr_is_not_a_terminal(short_mission):
     rc, shown, _, err = in_pty(["mission", short_mission], stderr_tty=False, env=NOW)
     assert rc == 0 and err == ""
-    assert "leg  heading" in shown and "mission short:" not in shown
+    assert "item  heading" in shown and "mission short:" not in shown
 
 
 def test_no_bar_with_quiet(short_mission):
     rc, shown, _, _ = in_pty(["mission", short_mission, "--quiet"], env=NOW)
-    assert rc == 0 and "leg  heading" in shown and "mission short:" not in shown
+    assert rc == 0 and "item  heading" in shown and "mission short:" not in shown
 
 
 def test_no_bar_for_a_run_of_less_than_a_few_seconds(short_mission):
     rc, shown, _, _ = in_pty(["mission", short_mission])  # DELAY_S (3 s) before any bar
-    assert rc == 0 and "leg  heading" in shown and "mission short:" not in shown
+    assert rc == 0 and "item  heading" in shown and "mission short:" not in shown
 
 
 def test_without_tqdm_the_commands_run_without_a_bar(short_mission):
@@ -102,7 +102,7 @@ def test_without_tqdm_the_commands_run_without_a_bar(short_mission):
             "from bridge.cli import main\n"
             f"sys.exit(main(['mission', {short_mission!r}]))")
     rc, shown, _, _ = in_pty(None, code=code, env=NOW)
-    assert rc == 0 and "leg  heading" in shown and "mission short:" not in shown and "Error" not in shown
+    assert rc == 0 and "item  heading" in shown and "mission short:" not in shown and "Error" not in shown
 
 
 def test_run_lockstep_prints_its_console_above_the_bar():
