@@ -7,6 +7,9 @@ the metrics of a run and of its variants' twins (bridge.tools.campaign.summary j
     TERM       := REF | 'abs' '(' REF ')'
     REF        := [VARIANT '.'] [('leg' | 'wp') N '.'] METRIC
 
+`legN.` and `wpN.` name the heading leg or the waypoint that is the mission's item N, by the item
+numbers of the mission report (autopilot.mission.item_number): `leg2.` is item 2, a heading leg.
+
 `settling_time_0p5pct_s - settling_time_2pct_s <= 3` holds for a run when it holds for each of
 its heading legs, both metrics of the same leg; `step_90: p95(settling_time_2pct_s) <= 27.6` pools
 the legs of the runs of one base mission only; `p95(rudder_total_variation_deg /
@@ -64,8 +67,8 @@ def unit_of(metric: str) -> str | None:
 
 @dataclass(frozen=True)
 class Ref:
-    """One metric of one leg or waypoint (scope "leg2", or None: each in turn) of the case's own run
-    (variant None) or of its twin flown as a variant."""
+    """One metric of one leg or waypoint (scope "leg2": the heading leg that is item 2; or None: each
+    in turn) of the case's own run (variant None) or of its twin flown as a variant."""
 
     metric: str
     variant: str | None = None
@@ -164,7 +167,7 @@ class Criterion:
 
     @property
     def scope(self) -> str | None:
-        """The leg or waypoint every metric of it names ("leg2"), or None."""
+        """The leg or waypoint every metric of it names ("leg2": item 2), or None."""
         scopes = {r.scope for r in self.expr.refs()}
         return scopes.pop() if len(scopes) == 1 else None
 
@@ -207,11 +210,18 @@ class _Bad(Exception):
     """A problem with a criterion, as the end of its one-line message."""
 
 
+def item_numbers(per_base) -> tuple[int, ...]:
+    """The item numbers of a kind (heading legs, waypoints) in any of the base missions, in order."""
+    return tuple(sorted({n for numbers in per_base for n in numbers}))
+
+
 def parse_criteria(data: Any, source: str, metrics: Mapping[str, Sequence[str]],
-                   missions: Mapping[str, tuple[Any, Any]], variants: Sequence[str] = ()) -> list[Criterion]:
+                   missions: Mapping[str, tuple[Sequence[int], Sequence[int]]],
+                   variants: Sequence[str] = ()) -> list[Criterion]:
     """`require:` as Criterion objects. `metrics`: the metric names by family ({"leg": LEG_KEYS,
-    "wp": WAYPOINT_KEYS}); `missions`: each base mission's name with its (heading legs, waypoints)
-    counts; `variants`: the names of the campaign's variants."""
+    "wp": WAYPOINT_KEYS}); `missions`: each base mission's name with the item numbers of its
+    (heading legs, waypoints) (a scope leg3 names the heading leg that is item 3); `variants`: the
+    names of the campaign's variants."""
     if not isinstance(data, list):
         raise ConfigError(f"{source}: require: {_show(data)} is not allowed; expected a list of criteria such as "
                           "'settling_time_2pct_s <= 14' or 'p95(rudder_total_variation_deg) <= 9'")
@@ -404,17 +414,20 @@ def _check_refs(refs: list[Ref], mission: str | None, metrics, missions, variant
     scoped = [r.scope is not None for r in refs]
     if any(scoped) and not all(scoped):
         raise _Bad(": name the leg or waypoint (leg2.) of every metric or of none (none: each in turn)")
-    counts = [missions[mission]] if mission else list(missions.values())
-    count = max(c[0 if family == "leg" else 1] for c in counts)
+    bases = [missions[mission]] if mission else list(missions.values())
+    numbers = item_numbers(b[0 if family == "leg" else 1] for b in bases)
     whose = f"the mission {mission!r} has" if mission else "the missions have"
+    kind = "heading leg" if family == "leg" else "waypoint"
     for r in refs:
         if r.scope:
             sfam, n = _SCOPE.match(r.scope).groups()
             if sfam != family:
                 raise _Bad(f": {r.metric} is a metric of {_what(family)}; expected {family}N.{r.metric}")
-            if not 1 <= int(n) <= count:
-                raise _Bad(f": {r.scope}: {whose} {count} {_what(family)}; expected {family}1 to {family}{count}")
-    if not count:
+            if numbers and int(n) not in numbers:
+                which = f"not a {kind} of the mission {mission!r}" if mission else f"no mission's {kind}"
+                raise _Bad(f": {r.scope}: item {int(n)} is {which} (N is the item's number); expected one of "
+                           + ", ".join(f"{family}{k}" for k in numbers))
+    if not numbers:
         raise _Bad(f": {refs[0].metric} is a metric of {_what(family)}, and {whose} none")
     return family
 

@@ -49,6 +49,7 @@ class Prepared:
     run_cfg: config.SimConfig  # what runs: with the stored parameters
     store: ParamStore
     mission_store: Any  # bridge.files.mission.MissionStore
+    overruled: Mapping[str, float | int] = None  # stored values not used: the run's files or overrides set them
 
     @property
     def sysid(self) -> int:
@@ -62,11 +63,14 @@ class Prepared:
 def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Path | None = None,
             mission_file: str | Path | None = None, require_mission_items: bool = False,
             mission_label: object = None, fixed: Mapping[str, float | int] | None = None,
-            warn: Callable[[str], None] | None = None) -> Prepared:
+            warn: Callable[[str], None] | None = None,
+            fixed_by: str | Mapping[str, str] = "the fleet gives this vehicle") -> Prepared:
     """Read and check what a vehicle starts with: the mission store (loaded when no mission is
     given), the stored parameters (checked with the configuration). Raises MissionFileError or
     ParamFileError, one line naming the file. `fixed`: parameters the stored file may not change
-    (a fleet's system IDs); a stored value that differs is left out, with a warning."""
+    (a fleet's system IDs; a mission file's or the command line's explicit autopilot values); a
+    stored value that differs is left out (Prepared.overruled), with a warning saying who sets it
+    (`fixed_by`, or its entry for the parameter)."""
     from dataclasses import replace
 
     from bridge.files.mission import MissionFileError, MissionStore
@@ -92,10 +96,15 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
                 cfg = replace(cfg, mission=stored_mission, items_source=str(mission_store.path))
     store = ParamStore(params_file)
     stored = store.load()  # ParamFileError: a one-line message naming the file and line
+    from autopilot.params import BY_NAME
+
+    overruled = {}
     for name, value in (fixed or {}).items():
         if name in stored and stored[name] != value:
-            warn(f"{store.path}: {name} {stored[name]:g} is not used: the fleet gives this vehicle {value:g}")
-            del stored[name]
+            show = BY_NAME[name].display
+            who = fixed_by if isinstance(fixed_by, str) else fixed_by[name]
+            warn(f"{store.path}: {name} {show(stored[name])} is not used: {who} {show(value)}")
+            overruled[name] = stored.pop(name)
     run_cfg = cfg
     if stored:
         run_cfg = _with_params(cfg, stored)
@@ -103,7 +112,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
         if why:  # each stored value is valid, but not with this configuration
             raise ParamFileError(f"{store.path}: the stored parameters do not work with the configuration: "
                                  f"{why}; change or remove the file")
-    return Prepared(cfg, run_cfg, store, mission_store)
+    return Prepared(cfg, run_cfg, store, mission_store, overruled)
 
 
 def open_links(urls, sysid: int, compid: int, where: str | None = None) -> list:
@@ -160,10 +169,14 @@ class Emulator:
 
     def _prepare(self, require_mission_items: bool = False) -> Prepared:
         src = self._sources
-        cfg = config.load(config=src["config_file"], mission=src["mission"], overrides=src["overrides"])
-        return prepare(cfg, mission_given=src["mission"] is not None, params_file=src["params_file"],
+        mission, overrides = src["mission"], src["overrides"]
+        cfg = config.load(config=src["config_file"], mission=mission, overrides=overrides)
+        # what the mission file and the command line say explicitly wins over the stored file
+        by = {n: f"{mission}: autopilot: sets" for n in (config.load_mission_layer(mission).params if mission else {})}
+        by.update({n: "the command line sets" for n in config.override_params(overrides)})
+        return prepare(cfg, mission_given=mission is not None, params_file=src["params_file"],
                        mission_file=src["mission_file"], require_mission_items=require_mission_items,
-                       mission_label=src["mission"])
+                       mission_label=mission, fixed={n: cfg.params[n] for n in by}, fixed_by=by)
 
     @classmethod
     def from_prepared(cls, prep: Prepared, links: list, *, clock, log_dir=None, bus: BusSpec | None = None,
@@ -185,6 +198,7 @@ class Emulator:
         self.reboots = 0
         self.cfg = prep.cfg
         self.store = prep.store
+        self.overruled = dict(prep.overruled or {})
         self.mission_store = prep.mission_store
         try:
             self._open(prep.run_cfg, links, clock, log_dir, bus, signing_passphrase, keep_log, can_log,
@@ -455,6 +469,7 @@ class Emulator:
         if self.csv:
             self.csv.close()
         self.cfg, self.store, self.mission_store = prep.cfg, prep.store, prep.mission_store
+        self.overruled = dict(prep.overruled or {})
         o = self._opened
         self._open(prep.run_cfg, links, old_sim.scheduler.clock, o["log_dir"], o["bus"], None, o["keep_log"],
                    o["can_log"], False, boot_unix_s, boot_s=BOOT_TIME_S)

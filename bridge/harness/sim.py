@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from autopilot.firmware import Firmware
-from autopilot.geo import LocalFrame
+from autopilot.geo import LocalFrame, turn_angle
 from autopilot.messages import (
     MODE_OPERATIONAL,
     ActuatorStatus,
@@ -33,6 +33,7 @@ from autopilot.messages import (
     RawCommand,
     ServiceReceived,
 )
+from autopilot.mission import item_number
 from autopilot.modes import ModeId
 from autopilot.params import Params
 from autopilot.scheduler import Clock, LockstepClock, Scheduler, Task
@@ -101,7 +102,8 @@ class PlantBoard:
         self.plant = cfg.plant  # the physics in effect: the servo's and ESC's settings (param GetSet) change it
         ini = cfg.initial
         self.state: PlantState = initial_state(
-            cfg.plant, ini.heading_rad, ini.north_m, ini.east_m, ini.sway_mps, ini.yaw_rate_radps, ini.rudder_rad
+            cfg.plant, ini.heading_rad, ini.north_m, ini.east_m, ini.sway_mps, ini.yaw_rate_radps, ini.rudder_rad,
+            ini.surge_mps,
         )
         self.env: Environment = cfg.environment
         self.rudder_stuck_rad: float | None = None
@@ -320,6 +322,7 @@ class Simulation:
         self.params.check = design_check(self.rate_hz)  # no write may leave the firmware without a controller
         self.board = PlantBoard(cfg, board_port, self.params, self.rate_hz, self.frame)
         self.recorder = Recorder(enabled=record)
+        self._directed_setpoint: tuple[float, int, float] | None = None  # (setpoint, direction, as logged)
         self._events = list(cfg.events)
         before, after = self.board.tasks()
         firmware = self.firmware.tasks()
@@ -368,16 +371,29 @@ class Simulation:
         s = self.board.state
         st = fw.status
         psi = s.psi
-        sp = st.setpoint_rad
-        sp_unwrapped = math.nan if sp is None else psi + _wrap(sp - psi)
+        sp_unwrapped = self._setpoint_as_asked(psi, st.setpoint_rad, st.setpoint_direction)
         ref_unwrapped = psi + _wrap(st.heading_ref_rad - psi)
         self.recorder.append((
             now_s, math.degrees(psi), math.degrees(sp_unwrapped), math.degrees(ref_unwrapped), s.v,
             math.degrees(s.r), s.u, math.degrees(st.rudder_cmd_rad), math.degrees(s.rudder), st.s, st.s_c,
             s.north_m, s.east_m, s.prop, int(st.mode), int(st.armed),
-            st.mission_index if st.mode == ModeId.AUTO and st.armed else -1,
+            item_number(st.mission_index) if st.mode == ModeId.AUTO and st.armed else 0,
             *_estimate_columns(st.est),
         ))
+
+    def _setpoint_as_asked(self, psi: float, sp: float | None, direction: int) -> float:
+        """The setpoint on the true heading's continuous convention, as the turn to it was asked
+        for: the shorter way, the setpoint within 180° of the heading (as the log has always had
+        it); a directed turn's (CONDITION_YAW clockwise to 350° from 0°: +350°, not −10°) fixed
+        where the turn began, so that it neither jumps halfway round nor follows the heading."""
+        if sp is None:
+            return math.nan
+        if direction == 0:
+            return psi + _wrap(sp - psi)
+        held = self._directed_setpoint
+        if held is None or held[:2] != (sp, direction):
+            held = self._directed_setpoint = (sp, direction, psi + turn_angle(psi, sp, direction))
+        return held[2]
 
     def run_mission(self, progress: Progress | None = None) -> bool:
         """Run the mission in lockstep from its start to its end: its fixed length, duration_s, or

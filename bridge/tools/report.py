@@ -35,10 +35,18 @@ def _pct(share) -> str:
     return "-" if share is None else f"{100 * share:.2f} %"
 
 
-LEG_NOTES = ("settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
-             "leg's last 10 s; HF share: the rudder's power above 1 Hz")
-HOLD_NOTES = ("hold error: RMS of ψ − ψd over the leg's last 10 s; rudder rate: RMS of the servo's rate; "
+LEG_NOTES = ("item: the mission item's number, from 1 (MAVLink's seq + 1); settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
+             "leg's last 10 s ('-' for a leg held until settled, or shorter than 10 s: it has no steady part); "
+             "HF share: the rudder's power above 1 Hz")
+HOLD_NOTES = ("settle 0.5%: the last time |ψ − ψd| > 0.5 % of the step or 0.05°, whichever is larger; "
+              "hold error: RMS of ψ − ψd over the leg's last 10 s ('-' as for ss error); rudder rate: RMS of "
+              "the servo's rate; "
               "estimate error: RMS of the firmware's heading against the true one")
+
+
+WAYPOINT_NOTES = ("closest: the true track's closest approach to the waypoint, on its leg and the next item's; "
+                  "reached: within the radius (a wheel-over waypoint without its own radius: its wheel-over "
+                  "distance, if larger than GUID_WP_RADIUS); time to reach: until the track first came within it")
 
 
 NEVER_STARTED = ("mission never started: the vehicle was not put in AUTO (give --start, or switch to AUTO "
@@ -52,29 +60,39 @@ def divergence_text(div: dict) -> str:
     return f"the simulation diverged at {div['t_s']:.2f} s: {diverged_state(div, ': no vehicle does this')}"
 
 
-def warning_lines(report: dict) -> list[str]:
-    """What makes a report's figures mean less than they seem: a mission that never started or did
-    not complete, the legs and waypoints the end of the run cut short."""
+# `auvemu mission` starts the mission itself, at the first tick every node is up: a node never up
+NEVER_STARTED_LOCKSTEP = ("mission never started: it starts once every node is up (servo, ESC, nav), and the run "
+                          "ended before they were")
+
+
+def warning_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]:
+    """What makes a report's figures mean less than they seem: a mission that never started (why:
+    `never_started`, the words for the command that ran it) or did not complete, the legs and
+    waypoints the end of the run cut short."""
     out = []
     if report.get("divergence"):
         out.append(divergence_text(report["divergence"]) + "; the plant stopped there and the metrics of what "
                    "ran then are null")
     if report.get("mission_started") is False:
-        out.append(NEVER_STARTED)
+        out.append(never_started)
     elif report.get("mission_completed") is False:
         out.append(f"mission not completed: the run ended at {report['sim_time_s']:.1f} s, before its last item was done")
-    for i, m in enumerate(report["legs"], 1):
+    for m in report["legs"]:
         if m.get("cut_short"):
             hold = m.get("hold_s")
-            out.append(f"leg {i} cut short at {m['elapsed_s']:.1f} s of its {hold:g} s hold" if hold is not None
-                       else f"leg {i} cut short at {m['elapsed_s']:.1f} s, before it settled")
+            out.append(f"item {m['item']} (heading) cut short at {m['elapsed_s']:.1f} s of its {hold:g} s hold"
+                       if hold is not None else
+                       f"item {m['item']} (heading) cut short at {m['elapsed_s']:.1f} s, before it settled")
     for w in report.get("waypoints") or []:
         if w.get("cut_short"):
-            out.append(f"waypoint item {w['item']} cut short: not reached when the run ended")
+            out.append(f"item {w['item']} (waypoint) cut short: not reached when the run ended")
+        elif not w["reached"] and w.get("closest_approach_m") is not None:
+            out.append(f"item {w['item']} (waypoint) missed: the track came within {w['closest_approach_m']:.1f} m of it, "
+                       f"outside its {w['radius_m']:.1f} m radius")
     return [f"warning     {line}" for line in out]
 
 
-def summary_lines(report: dict) -> list[str]:
+def summary_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]:
     loop = report["loop"]
     rt = report["sim_time_s"] / report["wall_time_s"] if report["wall_time_s"] > 0 else math.inf
     lines = [
@@ -83,15 +101,15 @@ def summary_lines(report: dict) -> list[str]:
         f"controller  {report['controller']}",
         f"loop        {loop['rate_hz']} Hz, {loop['ticks']} ticks, {loop['overruns']} overruns",
         f"time        {report['sim_time_s']:.1f} s simulated in {report['wall_time_s']:.2f} s ({rt:,.0f}× real time)",
-        *warning_lines(report),
+        *warning_lines(report, never_started),
         "",
-        "leg  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
+        "item  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
     ]
-    for i, m in enumerate(report["legs"], 1):
+    for m in report["legs"]:
         # a leg without a step (overshoot None) has no relative metrics: "-", not "never"
         fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
         lines.append(
-            f"{i:>3}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
+            f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
             f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {fmt(m['overshoot_pct'], ' %', 2):>9}  "
             f"{_signed_opt(m['steady_state_error_deg'], 4):>9}  {_opt(m['rudder_total_variation_deg'], 2, '°'):>9}  "
             f"{_opt(m['rudder_max_deg'], 2, '°'):>10}  {_pct(m['rudder_hf_power_share']):>8}"
@@ -99,53 +117,81 @@ def summary_lines(report: dict) -> list[str]:
     if not report["legs"]:
         lines.append("  (no heading legs)")
     else:
-        lines += ["", "leg  heading   hold error RMS  rudder rate RMS  estimate error RMS"]
-        for i, m in enumerate(report["legs"], 1):
-            lines.append(f"{i:>3}  {m['heading_deg']:>6.1f}°  {_opt(m.get('heading_error_rms_deg'), 4, '°'):>14}  "
+        lines += ["", "item  heading   settle 0.5%  hold error RMS  rudder rate RMS  estimate error RMS"]
+        for m in report["legs"]:
+            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+            lines.append(f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11}  "
+                         f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>14}  "
                          f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>15}  "
                          f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>18}")
         lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
     wps = report.get("waypoints") or []
     if wps:
-        lines += ["", "item  waypoint (north, east)     reached  time to reach  cross-track RMS  max     RMS on line"]
+        lines += ["", "item  waypoint (north, east)     turn        closest / radius  reached  time to reach  "
+                      "cross-track RMS  max     RMS on line"]
         for w in wps:
-            t = "-" if w["time_to_reach_s"] is None else f"{w['time_to_reach_s']:.1f} s"
-            rms = "-" if w["cross_track_error_rms_m"] is None else f"{w['cross_track_error_rms_m']:.2f} m"
-            mx = "-" if w["cross_track_error_max_m"] is None else f"{w['cross_track_error_max_m']:.2f} m"
-            on = "-" if w["cross_track_error_rms_on_line_m"] is None else f"{w['cross_track_error_rms_on_line_m']:.2f} m"
-            lines.append(f"{w['item']:>4}  ({w['north_m']:>9.1f}, {w['east_m']:>9.1f}) m  "
-                         f"{'yes' if w['reached'] else 'NO':>7}  {t:>13}  {rms:>15}  {mx:>7}  {on:>11}")
+            lines.append(f"{w['item']:>4}  ({w['north_m']:>9.1f}, {w['east_m']:>9.1f}) m  {w['turn']:<10}  "
+                         + _waypoint_cells(w))
+        lines += [*textwrap.wrap(WAYPOINT_NOTES, 96)]
     return lines
 
 
 def compare_lines(runs, sensors: str = "mission") -> list[str]:
-    """`auvemu compare`'s table: every controller's legs on one mission, what the columns mean, and
-    the step each leg ran."""
+    """`auvemu compare`'s tables: every controller's legs and waypoints on one mission, what the
+    columns mean, and the step each leg ran."""
     first = runs[0]
     rep = first.report
     nav = {"mission": "the mission's", "ideal": "ideal", "realistic": "the NPS AUV II's realistic"}[sensors]
     lines = [f"mission {rep['mission']} on {rep['plant']}, {rep['loop']['rate_hz']} Hz, {nav} navigation sensors"]
-    for i, m in enumerate(first.legs, 1):
+    for m in first.legs:
         step = m.get("step_deg")
-        lines.append(f"leg {i}: to {m['heading_deg']:.1f}°" + ("" if step is None else f" (a {step:+.1f}° step)"))
-    lines += ["(sign): the law as printed, switching on sign(s); (sat): with a boundary layer, sat(s/Φ)", "",
-              f"{'controller':<19} {'leg':>3} {'settle 2%':>9} {'settle 5%':>9} {'overshoot':>9} {'ss error':>9} "
-              f"{'rudder TV':>11} {'rudder max':>10} {'HF share':>8}"]
-    for r in runs:
-        for i, m in enumerate(r.report["legs"], 1):
-            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{r.report['controller']:<19} {i:>3} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
-                         f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
-                         f"{_signed_opt(m['steady_state_error_deg'], 4):>9} {_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
-                         f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
-    lines += ["", f"{'controller':<19} {'leg':>3} {'hold error RMS':>15} {'rudder rate RMS':>16} "
-                  f"{'estimate error RMS':>19}"]
-    for r in runs:
-        for i, m in enumerate(r.report["legs"], 1):
-            lines.append(f"{r.report['controller']:<19} {i:>3} {_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
-                         f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
-                         f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")
-    return lines + ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
+        lines.append(f"item {m['item']}: to {m['heading_deg']:.1f}°" + ("" if step is None else f" (a {step:+.1f}° step)"))
+    lines.append("(sign): the law as printed, switching on sign(s); (sat): with a boundary layer, sat(s/Φ)")
+    if first.legs:
+        lines += ["", f"{'controller':<19} {'item':>4} {'settle 2%':>9} {'settle 5%':>9} {'overshoot':>9} "
+                      f"{'ss error':>9} {'rudder TV':>11} {'rudder max':>10} {'HF share':>8}"]
+        for r in runs:
+            for m in r.report["legs"]:
+                fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+                lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
+                             f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
+                             f"{_signed_opt(m['steady_state_error_deg'], 4):>9} "
+                             f"{_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
+                             f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
+        lines += ["", f"{'controller':<19} {'item':>4} {'settle 0.5%':>11} {'hold error RMS':>15} "
+                      f"{'rudder rate RMS':>16} {'estimate error RMS':>19}"]
+        for r in runs:
+            for m in r.report["legs"]:
+                fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+                lines.append(f"{r.report['controller']:<19} {m['item']:>4} "
+                             f"{fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
+                             f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
+                             f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
+                             f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")
+        lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
+    elif not rep.get("waypoints"):
+        lines += ["", "(no heading legs and no waypoints)"]
+    if rep.get("waypoints"):
+        lines += ["", f"{'controller':<19} {'item':>4} {'closest / radius':>17} {'reached':>7} {'time to reach':>13} "
+                      f"{'cross-track RMS':>15} {'max':>8} {'RMS on line':>11}"]
+        for r in runs:
+            for w in r.report.get("waypoints") or []:
+                lines.append(f"{r.report['controller']:<19} {w['item']:>4} {_waypoint_cells(w, ' ')}")
+        lines += [*textwrap.wrap(WAYPOINT_NOTES, 96)]
+    return lines
+
+
+def _waypoint_cells(w: dict, gap: str = "  ") -> str:
+    """A waypoint's figures in the tables: closest approach / radius, reached, time to reach, the
+    cross-track RMS, max and RMS on the line."""
+    def metres(x, width):
+        return f"{'-' if x is None else f'{x:.2f} m':>{width}}"
+
+    closest = "-" if w["closest_approach_m"] is None else f"{w['closest_approach_m']:.2f}"
+    t = "-" if w["time_to_reach_s"] is None else f"{w['time_to_reach_s']:.1f} s"
+    return gap.join([f"{closest:>7} / {w['radius_m']:>5.1f} m", f"{'yes' if w['reached'] else 'NO':>7}", f"{t:>13}",
+                     metres(w["cross_track_error_rms_m"], 15), metres(w["cross_track_error_max_m"], 8 if gap == " " else 7),
+                     metres(w["cross_track_error_rms_on_line_m"], 11)])
 
 
 def _pyplot():
@@ -263,21 +309,32 @@ def _estimate_error(cols: dict):
 def _track(ax, cols: dict, waypoints: list[dict], start: tuple[float, float] | None) -> None:
     import matplotlib.patches as patches
 
+    import numpy as np
+
     ax.plot(cols["east_m"], cols["north_m"], color="tab:blue", lw=1.2, label="track (truth)")
     prev = start
+    said_closest = False
     for w in waypoints:
         n, e = w["north_m"], w["east_m"]
         if prev is not None:
             ax.plot([prev[1], e], [prev[0], n], "--", color="grey", lw=0.8)
-        radius = w["radius_m"] or w.get("default_radius_m", 5.0)
-        ax.add_patch(patches.Circle((e, n), radius, fill=False, color="tab:red" if w["reached"] else "black"))
-        ax.plot(e, n, "o", color="tab:red" if w["reached"] else "black", ms=4)
-        ax.annotate(str(w["item"]), (e, n), textcoords="offset points", xytext=(5, 5), fontsize=8)
+        colour = "tab:red" if w["reached"] else "black"
+        ax.add_patch(patches.Circle((e, n), w["radius_m"], fill=False, color=colour, ls="-" if w["reached"] else "--"))
+        ax.plot(e, n, "o", color=colour, ms=4)
+        ax.annotate(f"{w['item']}" + ("" if w["reached"] else " missed"), (e, n), textcoords="offset points",
+                    xytext=(5, 5), fontsize=8, color=colour)
+        if w.get("closest_approach_t_s") is not None:  # the closest approach, joined to its waypoint
+            k = int(np.argmin(np.abs(cols["t_s"] - w["closest_approach_t_s"])))
+            ax.plot([e, cols["east_m"][k]], [n, cols["north_m"][k]], ":", color=colour, lw=0.8)
+            ax.plot(cols["east_m"][k], cols["north_m"][k], "x", color=colour, ms=5,
+                    label="closest approach" if not said_closest else None)
+            said_closest = True
         prev = (n, e)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
-    ax.set_title("track, waypoints and acceptance circles (red: reached)", fontsize=10)
+    ax.set_title("track, waypoints and acceptance circles (red: reached, the track came within the circle; "
+                 "black dashed: missed)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
 
@@ -327,8 +384,9 @@ def plot_compare(path: str | Path, runs: list[tuple[str, dict, bool]], title: st
     if lim > 0:
         ax[1].set_ylim(-lim, lim)
     ax[1].legend(fontsize=7, loc="upper right")
-    if runs:
-        ax[0].plot(runs[0][1]["t_s"], runs[0][1]["setpoint_deg"], "k--", lw=0.8, label="setpoint")
+    for label, cols, _ in runs:  # each controller's own: on waypoints the guidance steers each its own way
+        ax[0].plot(cols["t_s"], cols["setpoint_deg"], "--", color=colours[label], lw=0.8,
+                   label="setpoints (dashed)" if label == runs[0][0] else None)
     ax[0].set_ylabel("heading [°]")
     ax[0].set_title(title, fontsize=10)
     ax[0].legend(fontsize=8, loc="lower right")

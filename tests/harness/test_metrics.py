@@ -23,6 +23,22 @@ def test_settling_time_of_an_exponential_approach():
     assert m["steady_state_error_deg"] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_the_tight_settling_band_is_half_a_percent_or_five_hundredths_of_a_degree():
+    """settling_time_0p5pct_s: the band is max(0.5 % of |Δ|, 0.05°). ψ = Δ(1 − e^{−t}) is inside
+    it from ln(|Δ| / band): a 20° step's band is 0.1° (ln 200 = 5.298 s); a 2° step's 0.5 % would
+    be 0.01°, so its band is 0.05° (ln 40 = 3.689 s); the conventions are settling_time's."""
+    for step, settle in ((20.0, math.log(200)), (2.0, math.log(40)), (-20.0, math.log(200))):
+        psi = step * (1 - np.exp(-T))
+        m = leg_metrics(T, psi, step, np.zeros_like(T), RATE)
+        assert m["settling_time_0p5pct_s"] == pytest.approx(settle, abs=1 / RATE), step
+    still_off = np.full_like(T, 19.85)  # 0.15° short of 20° at the end: outside a 0.1° band
+    assert leg_metrics(T, still_off, 20.0, np.zeros_like(T), RATE)["settling_time_0p5pct_s"] is None
+    within = 20.0 + 0.04 * np.sin(T)  # never more than 0.04° off, inside the 0.1° band all along
+    within[0] = 0.0  # ... after a start that makes it a 20° step
+    assert leg_metrics(T, within, 20.0, np.zeros_like(T), RATE)["settling_time_0p5pct_s"] == pytest.approx(1 / RATE)
+    assert leg_metrics(T, np.zeros_like(T), 0.0, np.zeros_like(T), RATE)["settling_time_0p5pct_s"] is None  # no step
+
+
 def test_overshoot_and_steady_state_error_of_a_damped_oscillation():
     """ψ = Δ(1 − e^{−ζωt}(cos ω_d t + …)) with ζ = 0.3 overshoots by e^{−πζ/√(1−ζ²)} = 37.2 %."""
     z, w = 0.3, 1.0
@@ -45,6 +61,40 @@ def test_steps_are_wrapped():
     psi = 359.0 + 2.0 * (1 - np.exp(-T))
     m = leg_metrics(T, psi, 1.0, np.zeros_like(T), RATE)
     assert m["settling_time_2pct_s"] == pytest.approx(math.log(50), abs=1 / RATE)
+
+
+@pytest.mark.parametrize("direction, target", [(1, 350.0), (-1, 10.0)])
+def test_a_turn_the_long_way_is_the_step_it_asked_for(direction, target):
+    """350° clockwise from 0° (or 10° counter-clockwise) is a 350° turn: ψ = ±5°/s·t, held at the
+    target from 70 s, is a ±350° step without overshoot, inside its 2 % band (7°) from 68.6 s, and
+    inside 0.5 % (1.75°) from 69.65 s. Read the shorter way it would be a ∓10° step (with its error
+    wrapped to ±180°, 0.1 called the turn an overshoot of 1 799 %)."""
+    t = np.arange(0, 120, 1 / RATE)
+    psi = direction * np.minimum(5.0 * t, 350.0)
+    m = leg_metrics(t, psi, target, np.zeros_like(t), RATE, direction=direction)
+    assert m["step_deg"] == pytest.approx(direction * 350.0)
+    assert m["overshoot_pct"] == 0.0
+    assert m["settling_time_2pct_s"] == pytest.approx(68.6, abs=1 / RATE)
+    assert m["settling_time_0p5pct_s"] == pytest.approx(69.65, abs=1 / RATE)
+    assert m["steady_state_error_deg"] == pytest.approx(0.0, abs=1e-9)
+    shortest = leg_metrics(t, psi, target, np.zeros_like(t), RATE)
+    assert shortest["step_deg"] == pytest.approx(-direction * 10.0)
+
+
+def test_a_leg_without_a_steady_part_has_no_steady_state_error():
+    """A leg held until settled ends when it has settled, and one shorter than 10 s is all
+    transient: neither has a steady window, so the steady-state error and the hold error are
+    None (the tables' '-'), not the mean of its transient; the other metrics stay."""
+    psi = 2.0 * (1 - np.exp(-T))
+    settled = leg_metrics(T, psi, 2.0, np.zeros_like(T), RATE, until_settled=True)
+    assert settled["steady_state_error_deg"] is None and settled["heading_error_rms_deg"] is None
+    assert settled["settling_time_2pct_s"] == pytest.approx(math.log(50), abs=1 / RATE)
+    short = T < 9.99  # 999 samples: 9.99 s
+    m = leg_metrics(T[short], psi[short], 2.0, np.zeros(short.sum()), RATE)
+    assert m["steady_state_error_deg"] is None and m["heading_error_rms_deg"] is None
+    ten = T < 10.0 - 1e-9  # 1000 samples: 10 s, the window itself
+    m = leg_metrics(T[ten], psi[ten], 2.0, np.zeros(ten.sum()), RATE)
+    assert m["steady_state_error_deg"] == pytest.approx(float(np.mean(psi[ten] - 2.0)))
 
 
 def test_rudder_total_variation_counts_the_first_move():

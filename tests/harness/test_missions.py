@@ -4,6 +4,7 @@ cross current, and the executor's semantics (holds, until-settled legs, resume, 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -12,9 +13,9 @@ from autopilot.modes import ModeId
 from bridge.files import config
 from bridge.harness.runner import run_mission
 from bridge.harness.sim import Simulation
-from conftest import IDEAL_NAV, MISSIONS
+from conftest import IDEAL_NAV, MISSIONS, UNDER_WAY
 
-SURVEY_LINES = (0, 2, 4, 6)  # the lawnmower's 250 m lines; 1, 3, 5 are the 60 m crossings between them
+SURVEY_LINES = (1, 3, 5, 7)  # the lawnmower's 250 m lines (item numbers); 2, 4, 6 are the 60 m crossings
 
 
 def waypoints(run) -> dict[int, dict]:
@@ -92,7 +93,7 @@ def test_integral_los_removes_the_offset_on_a_long_line():
     def first_line(**ov):
         run = run_mission(config.load(mission=MISSIONS / "lawnmower.yaml", overrides={
             "autopilot.guidance.crab_compensation": "off", **ov}))
-        return waypoints(run)[0]["cross_track_error_rms_on_line_m"]
+        return waypoints(run)[1]["cross_track_error_rms_on_line_m"]
 
     plain, ilos = first_line(), first_line(**{"autopilot.guidance.integral_gain": 0.8})
     assert ilos < 0.5 * plain
@@ -101,13 +102,16 @@ def test_integral_los_removes_the_offset_on_a_long_line():
 def test_heading_steps_mission():
     run = run_mission(config.load(mission=MISSIONS / "heading_steps.yaml"))
     legs = {m["item"]: m for m in run.legs}
-    timed = [i for i, item in enumerate(run.sim.cfg.mission.items) if isinstance(item, HeadingLeg) and item.hold_s]
+    timed = [i + 1 for i, item in enumerate(run.sim.cfg.mission.items) if isinstance(item, HeadingLeg) and item.hold_s]
     for i in timed:
         assert legs[i]["settling_time_2pct_s"] is not None, legs[i]
         # the vehicle's realistic sensors: the legs after the 90° turns end up to 0.12° off (measured,
         # seeds 1-4: the filter's estimate settles after the turn's model error; 0.05° with ideal sensors)
         assert abs(legs[i]["steady_state_error_deg"]) <= 0.15, legs[i]
         assert legs[i]["overshoot_pct"] <= 5.0, legs[i]
+    # the leg held until settled (item 7) has no steady part: no steady-state or hold error
+    assert run.sim.cfg.mission.items[6].hold_s is None
+    assert legs[7]["steady_state_error_deg"] is None and legs[7]["heading_error_rms_deg"] is None
     # the 90° turns are no faster than the reference's 5°/s (slower once the speed is lower)
     assert max(abs(r) for r in run.columns["yaw_rate_dps"]) <= 5.0 * 1.1
     events = [e.text for e in run.sim.firmware.events]
@@ -124,7 +128,7 @@ def test_transit_in_a_cross_current():
 
 
 def mission_sim(items, **ov) -> Simulation:
-    cfg = config.load(overrides={"bus.interface": "memory", **ov})
+    cfg = config.load(overrides={"bus.interface": "memory", **UNDER_WAY, **ov})
     from dataclasses import replace
 
     sim = Simulation(replace(cfg, mission=Mission(tuple(items))))
@@ -195,13 +199,29 @@ def test_the_end_holds_the_last_heading():
     assert any(e.text == "Mission complete: holding heading 25.0°" for e in fw.events)
 
 
+def test_a_leg_that_turns_the_long_way_is_measured_and_logged_as_that_turn():
+    """`direction: cw` to 350° from 0°: the metrics follow the 350° turn that was asked for (a
+    +350° step, not −10° with an overshoot of 1 799 %), and the log's setpoint, which the plots
+    draw, is 350° from the leg's first tick to its end instead of jumping from −10° halfway round."""
+    cfg = config.load(overrides={"bus.interface": "memory", **UNDER_WAY})
+    from dataclasses import replace
+
+    run = run_mission(replace(cfg, mission=Mission((HeadingLeg(350.0, hold_s=120.0, direction=1),))))
+    (leg,) = run.legs
+    assert leg["step_deg"] == pytest.approx(350.0)
+    assert leg["overshoot_pct"] < 1.0 and leg["settling_time_2pct_s"] < 100.0
+    sp = run.columns["setpoint_deg"][run.columns["item"] == 1]
+    assert len(sp) == 6000 and set(sp) == {350.0}
+    assert max(run.columns["heading_deg"]) == pytest.approx(350.0, abs=1.0)  # it did turn all the way
+
+
 def test_set_current_item():
     sim = mission_sim([HeadingLeg(10.0, hold_s=100.0), HeadingLeg(-30.0, hold_s=100.0)])
     sim.scheduler.run(until_s=5)
     assert sim.firmware.set_mission_current(1, 5) is None
     sim.scheduler.run(until_s=40)
     assert math.degrees(sim.board.state.psi) == pytest.approx(-30.0, abs=0.5)
-    assert sim.firmware.set_mission_current(5, 40) == "item 5 does not exist; the mission has 2"
+    assert sim.firmware.set_mission_current(5, 40) == "item 6 (seq 5) does not exist; the mission has 2 items"
 
 
 def test_a_mission_report_has_waypoints_in_json(tmp_path):
@@ -239,7 +259,7 @@ def test_box_loop_mission():
     (the last side starts after a hold, from where the vehicle is), and it completes."""
     run = run_mission(config.load(mission=MISSIONS / "box_loop.yaml"))
     wps = waypoints(run)
-    assert run.finished and sorted(wps) == [0, 1, 3, 6] and all(w["reached"] for w in wps.values())
+    assert run.finished and sorted(wps) == [1, 2, 4, 7] and all(w["reached"] for w in wps.values())
     assert all(w["cross_track_error_rms_on_line_m"] <= 1.0 for w in wps.values()), wps
     events = [e.text for e in run.sim.firmware.events]
     assert "Speed 1.40 m/s" in events and "Speed 1.80 m/s" in events
@@ -248,8 +268,8 @@ def test_box_loop_mission():
 def test_a_speed_change_between_waypoints_keeps_the_line_and_the_wheel_over():
     """Regression: a speed change between two waypoints used to make the next leg start from
     where the vehicle was, and hid the next line from the wheel-over, so the turn overshot."""
-    items = [Waypoint(north_m=150, east_m=0), SpeedChange(1.5), Waypoint(north_m=150, east_m=150),
-             SpeedChange(1.8), Waypoint(north_m=0, east_m=150)]
+    items = [Waypoint(north_m=150, east_m=0, turn="wheel_over"), SpeedChange(1.5),
+             Waypoint(north_m=150, east_m=150, turn="wheel_over"), SpeedChange(1.8), Waypoint(north_m=0, east_m=150)]
     sim = mission_sim(items)
     sim.scheduler.run(until_s=400)
     ex = sim.firmware.mission_executor
@@ -257,3 +277,77 @@ def test_a_speed_change_between_waypoints_keeps_the_line_and_the_wheel_over():
     assert ex.paths[2].start == pytest.approx((150.0, 0.0)) and ex.paths[4].start == pytest.approx((150.0, 150.0))
     c = sim.recorder.columns()
     assert max(c["north_m"]) < 160.0  # wheel-over before the first corner: no overshoot past it
+
+
+# ---- fly-over and wheel-over waypoints (autopilot/guidance.py) ------------------------------------
+
+def test_a_waypoint_is_flown_over_before_the_turn_back():
+    """The issue's case: north 200 m, then back to (0, 10). The wheel-over turn of 0.1 switched at
+    north 100 m (half the line: a 177° course change) and its track never came within 70 m of
+    (200, 0), reported reached; flown over, the track passes within its 5 m radius, then turns."""
+    run = run_mission(replace(config.load(overrides={"bus.interface": "memory", **UNDER_WAY}), mission=Mission((
+        Waypoint(north_m=200, east_m=0), Waypoint(north_m=0, east_m=10)))))
+    first, back = run.report["waypoints"]
+    assert first["turn"] == "fly_over" and first["radius_m"] == 5.0
+    assert first["reached"] and first["closest_approach_m"] <= 1.0  # on its line: measured 0.03 m
+    assert max(run.columns["north_m"]) >= 199.0
+    assert back["reached"] and back["closest_approach_m"] <= back["radius_m"]
+
+
+def test_a_waypoint_passed_outside_its_radius_is_reported_missed():
+    """A 40 m crossing after a fly-over turn of 26 m radius: the vehicle cannot settle on it and
+    passes its end abeam, outside 5 m. The report says NO (reached is the track within the
+    radius), a warning line says how close it came, and the vehicle said so in a STATUSTEXT."""
+    from bridge.tools.report import summary_lines
+
+    run = run_mission(replace(config.load(overrides={"bus.interface": "memory", **UNDER_WAY}), mission=Mission((
+        Waypoint(north_m=100, east_m=0), Waypoint(north_m=100, east_m=40), Waypoint(north_m=0, east_m=40)))))
+    corner = run.report["waypoints"][1]
+    assert not corner["reached"] and corner["closest_approach_m"] > 5.0 and corner["time_to_reach_s"] is None
+    assert (f"warning     item 2 (waypoint) missed: the track came within {corner['closest_approach_m']:.1f} m of "
+            "it, outside its 5.0 m radius") in summary_lines(run.report)
+    said = [e.text for e in run.sim.firmware.events if e.text.startswith("Item 2: passed")]
+    assert len(said) == 1 and said[0].endswith("m from the waypoint, outside its 5 m radius")
+
+
+def test_wheel_over_is_a_parameter_and_a_waypoints_own_choice_and_never_overrides_an_explicit_radius():
+    """GUID_WP_TURN wheel_over turns early at every waypoint without its own `turn`: the 90°
+    corner's default radius widens to its wheel-over distance R·tan 45° = U/r (1.8 m/s at 4°/s:
+    25.8 m; the speed the firmware measures); an explicit radius_m 8 caps the early turn instead,
+    and the waypoint is judged by 8 m; a waypoint's own fly_over wins over the parameter."""
+    def corner(**wp):
+        items = (Waypoint(north_m=150, east_m=0, **wp), Waypoint(north_m=150, east_m=150))
+        run = run_mission(replace(config.load(overrides={"bus.interface": "memory",
+                                                         "autopilot.guidance.waypoint_turn": "wheel_over"}),
+                                  mission=Mission(items)))
+        return run.report["waypoints"][0]
+
+    default = corner()
+    assert default["turn"] == "wheel_over" and default["radius_m"] == pytest.approx(1.8 / math.radians(4), rel=0.03)
+    assert default["reached"] and default["closest_approach_m"] > 5.0  # it cut the corner
+    capped = corner(radius_m=8.0)
+    assert capped["turn"] == "wheel_over" and capped["radius_m"] == 8.0 and capped["reached"]
+    over = corner(turn="fly_over")
+    assert over["turn"] == "fly_over" and over["radius_m"] == 5.0 and over["closest_approach_m"] <= 1.0
+
+
+def test_the_vehicle_starts_at_rest_unless_its_configuration_says_otherwise():
+    """As ArduPilot SITL: at rest, propeller stopped, and a disarmed vehicle stays there (it used to
+    start at 1.8 m/s and coast down); initial.surge_mps starts it under way at its trim propeller
+    speed; the linear model has no surge dynamics and moves at plant.surge_speed_mps whatever it says."""
+    from bridge.api import Emulator
+
+    with Emulator(mavlink=[], params_file=None) as emu:
+        s = emu.plant_state
+        assert (s.u, s.prop) == (0.0, 0.0)
+        emu.step(10.0)
+        assert not emu.firmware.armed and emu.plant_state.u == 0.0 and emu.plant_state.north_m == 0.0
+    under_way = Simulation(config.load(overrides={"bus.interface": "memory", "initial.surge_mps": 1.8})).board.state
+    assert under_way.u == 1.8 and under_way.prop == pytest.approx(1.8 / 0.012)
+    linear = Simulation(config.load(overrides={"bus.interface": "memory", "plant.model": "linear",
+                                               "initial.surge_mps": 0.0})).board.state
+    assert linear.u == 1.8
+    # armed from rest, the propeller brings it to the cruise speed (surge time constant about 40 s)
+    sim = mission_sim([Hold(200.0)], **{"initial.surge_mps": 0.0})
+    sim.scheduler.run(until_s=200)
+    assert sim.board.state.u == pytest.approx(1.8, abs=0.05)

@@ -52,10 +52,10 @@ def test_a_run_that_ends_inside_a_hold_says_the_leg_was_cut_short():
     assert leg["cut_short"] is True and leg["hold_s"] == 60.0 and leg["elapsed_s"] == pytest.approx(20.0)
     assert leg["settling_time_2pct_s"] is not None  # it did settle: the metrics stay, the flag says what they cover
     lines = summary_lines(report)
-    assert "warning     leg 1 cut short at 20.0 s of its 60 s hold" in lines
+    assert "warning     item 1 (heading) cut short at 20.0 s of its 60 s hold" in lines
     assert "warning     mission not completed: the run ended at 20.0 s, before its last item was done" in lines
     text = auvemu(*RUN, "--mission", PAPER_STEP, "--start", "--duration", "20").stdout
-    assert "warning     leg 1 cut short at 20.0 s of its 60 s hold\n" in text
+    assert "warning     item 1 (heading) cut short at 20.0 s of its 60 s hold\n" in text
 
 
 def test_a_mission_cut_by_max_duration_marks_the_waypoint_in_progress():
@@ -66,7 +66,7 @@ def test_a_mission_cut_by_max_duration_marks_the_waypoint_in_progress():
     assert [w["cut_short"] for w in wps] == [True] + [False] * 6  # the first line is 250 m: not done in 100 s
     assert not wps[0]["reached"]
     assert run.report["mission_completed"] is False
-    assert "warning     waypoint item 0 cut short: not reached when the run ended" in summary_lines(run.report)
+    assert "warning     item 1 (waypoint) cut short: not reached when the run ended" in summary_lines(run.report)
 
 
 def test_a_leg_until_settled_cut_short_says_so():
@@ -75,7 +75,27 @@ def test_a_leg_until_settled_cut_short_says_so():
     report = run_mission(cfg).report
     (leg,) = report["legs"]
     assert leg["cut_short"] is True and leg["hold_s"] is None and leg["elapsed_s"] == pytest.approx(3.0)
-    assert "warning     leg 1 cut short at 3.0 s, before it settled" in summary_lines(report)
+    assert "warning     item 1 (heading) cut short at 3.0 s, before it settled" in summary_lines(report)
+
+
+def test_a_leg_held_until_settled_has_no_steady_state_error_in_the_table():
+    """It ends MIS_SETTLE_S after it came within MIS_SETTLE_DEG: its last 10 s are its transient's
+    end, so the tables show '-' for ss error and hold error, and the notes say why."""
+    cfg = config.load(overrides={"plant.model": "linear", "items": [{"heading": {"heading_deg": 30}}]})
+    report = run_mission(cfg).report
+    (leg,) = report["legs"]
+    assert leg["cut_short"] is False and leg["steady_state_error_deg"] is None and leg["heading_error_rms_deg"] is None
+    lines = summary_lines(report)
+
+    def column(header_start: str, name: str) -> str:  # the leg's entry under a header, right-aligned to it
+        i = next(n for n, x in enumerate(lines) if x.startswith(header_start))
+        end = lines[i].index(name) + len(name)
+        return lines[i + 1][:end].split()[-1]
+
+    assert column("item  heading   settle 2%", "ss error") == "-"
+    assert column("item  heading   settle 0.5%", "hold error RMS") == "-"
+    notes = " ".join(lines)
+    assert "('-' for a leg held until settled, or shorter than 10 s: it has no steady part)" in notes
 
 
 def test_a_complete_mission_reports_as_before_with_the_new_keys():
@@ -100,3 +120,44 @@ def test_waypoints_of_a_complete_mission_are_not_cut_short():
     assert report["mission_completed"] is True
     assert all(w["reached"] and w["cut_short"] is False for w in report["waypoints"])
     assert not any(line.startswith("warning") for line in summary_lines(report))
+
+
+def test_run_takes_the_mission_files_duration(tmp_path):
+    """`auvemu run --mission F` runs F's duration_s (it ran on 824 s past a 20 s mission), and
+    --duration still wins over it."""
+    f = tmp_path / "twenty.yaml"
+    f.write_text("duration_s: 20\nitems:\n  - heading: {heading_deg: 10, hold_s: 600}\n")
+    report = json.loads(auvemu(*RUN, "--mission", f, "--start", "--json").stdout)
+    assert report["sim_time_s"] == pytest.approx(20.0) and report["legs"][0]["cut_short"] is True
+    report = json.loads(auvemu(*RUN, "--mission", f, "--start", "--duration", "5", "--json").stdout)
+    assert report["sim_time_s"] == pytest.approx(5.0)
+
+
+def test_a_lockstep_run_stops_when_its_mission_completes():
+    """`run --lockstep --mission` ends as `auvemu mission` does: the tick after the last item is
+    done (the paper's 60 s hold), not at Ctrl-C; the report says it completed."""
+    report = json.loads(auvemu(*RUN, "--mission", PAPER_STEP, "--start", "--json").stdout)
+    assert report["mission_completed"] is True
+    assert report["sim_time_s"] == pytest.approx(60.01)  # 60 s of hold, the mission done in the tick after
+
+
+def test_a_zero_duration_is_refused(tmp_path):
+    f = tmp_path / "zero.yaml"
+    f.write_text("duration_s: 0\nitems:\n  - heading: {heading_deg: 10}\n")
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "mission", f], capture_output=True, text=True, cwd=ROOT,
+                       timeout=60)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == (f"auvemu: error: {f}: duration_s: 0 is out of range; expected a number in [0.01, 1e+07] s, or "
+                        "null (until the mission ends; auvemu run: until Ctrl-C)\n")
+
+
+def test_a_mission_too_short_to_start_says_why_without_naming_run_options(tmp_path):
+    """`auvemu mission` starts the mission itself once every node is up: a run whose navigation
+    node is silent from the start says so, not "give --start", an option auvemu mission does not have."""
+    f = tmp_path / "silent.yaml"
+    f.write_text("duration_s: 5\nitems:\n  - heading: {heading_deg: 10}\n"
+                 "events:\n  - {at_s: 0, node: {name: nav, silent: true}}\n")
+    text = auvemu("mission", f).stdout
+    assert ("warning     mission never started: it starts once every node is up (servo, ESC, nav), and the run "
+            "ended before they were\n") in text
+    assert "--start" not in text

@@ -99,3 +99,28 @@ def test_a_vehicle_of_a_fleet_reboots_only_with_its_fleet():
         (ack,) = [m for m in c.received[since:] if m.get_type() == "COMMAND_ACK"]
         assert ack.result == M.MAV_RESULT_DENIED
         c.close()
+
+
+def test_a_reboot_reads_the_mission_files_explicit_values_over_the_stored_ones_again(tmp_path, capsys):
+    """A reboot reads the run's files again as the start did: the mission file's explicit
+    autopilot: value still wins over the stored one (the warning says so again), a stored value
+    the mission does not set is in effect, and the stored file is left as it was."""
+    store = tmp_path / "v.parm"
+    store.write_text("CTL_TYPE 1\nHSM_BETA 2\n")
+    mission = tmp_path / "m.yaml"
+    mission.write_text("autopilot: {controller: hosmc}\nitems:\n  - heading: {heading_deg: 10, hold_s: 5}\n")
+    with Emulator(mission=mission, mavlink=["tcpin:127.0.0.1:0"], params_file=store,
+                  mission_file=tmp_path / "m.plan") as emu:
+        assert (emu.params["CTL_TYPE"], emu.params["HSM_BETA"], emu.overruled) == (2, 2.0, {"CTL_TYPE": 1})
+        emu.step(0.5)
+        c = MavClient(emu)
+        c.wait("HEARTBEAT")
+        capsys.readouterr()
+        assert c.command(M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1).result == M.MAV_RESULT_ACCEPTED
+        c.step(BOOT_TIME_S + 1.0)
+        assert emu.reboots == 1
+        assert (emu.params["CTL_TYPE"], emu.params["HSM_BETA"], emu.overruled) == (2, 2.0, {"CTL_TYPE": 1})
+        warning = f"auvemu: warning: {store}: CTL_TYPE hosmc_paper is not used: {mission}: autopilot: sets hosmc"
+        assert warning in capsys.readouterr().err.splitlines()
+        c.close()
+    assert store.read_text() == "CTL_TYPE 1\nHSM_BETA 2\n"

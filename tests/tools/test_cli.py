@@ -14,11 +14,12 @@ import pytest
 from conftest import MISSIONS, ROOT
 
 LEG_KEYS = {
-    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct", "steady_state_error_deg",
+    "heading_deg", "settling_time_2pct_s", "settling_time_5pct_s", "settling_time_0p5pct_s", "overshoot_pct",
+    "steady_state_error_deg",
     "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
     "estimate_yaw_rate_error_rms_dps", "estimate_yaw_rate_within_3sigma",
-    "hold_s", "elapsed_s", "cut_short",  # what the run did with the leg (tests/harness/test_report_status.py)
+    "item", "hold_s", "elapsed_s", "cut_short",  # which item it is, what the run did with the leg (tests/harness/test_report_status.py)
 }
 REPORT_KEYS = {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
                "mission_started", "mission_completed", "diverged", "divergence"}
@@ -45,6 +46,8 @@ def test_mission_json_is_one_object_with_the_agreed_keys():
     (leg,) = report["legs"]
     assert set(leg) == LEG_KEYS
     assert leg["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.3)
+    # a 2° step's 0.5 % is 0.01°: its band is the 0.05° floor, wider than the 2 % band (measured 14.45 s)
+    assert leg["settling_time_0p5pct_s"] == pytest.approx(14.45, abs=0.3)
 
 
 def test_infinite_settling_time_is_null():
@@ -250,7 +253,7 @@ def test_run_mission_json_and_plot(tmp_path):
     assert report["mission"] == "paper_step" and set(report["legs"][0]) == LEG_KEYS
     assert report["legs"][0]["heading_deg"] == 2.0  # rounded, not 2.0000000000000027
     assert report["legs"][0]["settling_time_2pct_s"] == pytest.approx(15.15, abs=0.5)
-    assert "auvemu: stopped at 61.0 s" in r.stderr
+    assert "auvemu: stopped at 60.0 s" in r.stderr  # the mission completed (60.01 s) before --duration 61
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -297,7 +300,7 @@ def test_a_leg_without_a_step_shows_dashes_not_never(tmp_path):
     f = tmp_path / "hold.yaml"
     f.write_text("name: hold\ninitial: {heading_deg: 30}\nitems:\n  - heading: {heading_deg: 30, hold_s: 20}\n")
     r = auvemu("mission", f)
-    row = next(line for line in r.stdout.splitlines() if line.startswith("  1 "))
+    row = next(line for line in r.stdout.splitlines() if line.startswith("   1 "))  # item 1
     assert "never" not in row and row.split()[2:5] == ["-", "-", "-"]
     leg = json.loads(auvemu("mission", f, "--json").stdout)["legs"][0]
     assert leg["settling_time_2pct_s"] is None and leg["overshoot_pct"] is None
@@ -590,3 +593,33 @@ def test_the_machine_during_a_real_time_run_is_its_cpu_shares_from_proc_stat(mon
     with bench.MachineDuring() as d:
         pass
     assert d.summary() is None
+
+
+def test_compare_on_a_waypoint_mission_shows_each_controllers_waypoints(tmp_path):
+    """It printed empty leg tables: now each controller's waypoint table, and no table without rows."""
+    f = tmp_path / "north.yaml"
+    f.write_text("plant: {model: linear}\nitems:\n  - waypoint: {north_m: 120, east_m: 0}\n")
+    out = auvemu("compare", f, "--quiet").stdout.splitlines()
+    assert out[0] == "mission north on linear, 50 Hz, the mission's navigation sensors"
+    assert not any(line.startswith("controller          item settle") for line in out)  # no legs: no leg tables
+    rows = [line.split() for line in out if line.split()[-1:] == ["m"] and " 1 " in line]
+    names = ["smc_paper (sign)", "smc_paper (sat)", "hosmc_paper (sign)", "hosmc_paper (sat)", "hosmc"]
+    assert [" ".join(r[:2]) if r[1].startswith("(") else r[0] for r in rows] == names
+    assert all(r[r.index("/") + 3] == "yes" for r in rows)  # closest / radius m, then reached
+
+
+def test_compare_plots_each_controllers_own_setpoint(monkeypatch):
+    """On waypoints each controller's guidance asks for its own heading: each run's setpoint is
+    drawn (dashed, in its colour), not the first run's for all."""
+    import numpy as np
+
+    from bridge.tools import report
+
+    figs = []
+    monkeypatch.setattr(report, "_save", lambda fig, path: figs.append(fig))
+    t = np.arange(0.0, 10.0, 0.1)
+    runs = [(f"c{i}", {"t_s": t, "heading_deg": t * i, "setpoint_deg": t * i + 1.0, "rudder_cmd_deg": 0 * t,
+                       "s": 0 * t}, False) for i in range(3)]
+    report.plot_compare("unused.png", runs, "title")
+    dashed = [line for line in figs[0].axes[0].lines if line.get_linestyle() == "--"]
+    assert [list(line.get_ydata()) for line in dashed] == [list(c["setpoint_deg"]) for _, c, _ in runs]
