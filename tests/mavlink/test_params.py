@@ -231,11 +231,14 @@ def test_a_trial_copy_keeps_the_values_in_effect():
 def test_preflight_reset_that_does_not_fit_the_full_scale_in_effect_fails_and_changes_nothing(tmp_path):
     """The servo started with the stored 15° full scale: the configuration's 25° travel does not
     fit it until a reboot, so PREFLIGHT_STORAGE reset (param1 2) answers FAILED and changes
-    nothing, instead of the handler failing with no COMMAND_ACK."""
+    nothing, instead of the handler failing with no COMMAND_ACK. (The configuration is a file:
+    what the command line sets explicitly would win over the stored values at start.)"""
     store = tmp_path / "p.parm"
     store.write_text("RUD_SCALE_DEG 15\nRUD_LIMIT_DEG 10\nHSM_BETA 1.5\n")
-    ov = {"autopilot.rudder_scale_deg": 30.0, "autopilot.rudder_limit_deg": 25.0}
-    with Emulator(None, None, ov, mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("autopilot: {rudder_scale_deg: 30.0, rudder_limit_deg: 25.0}\n")
+    with Emulator(cfg, mavlink=["tcpin:127.0.0.1:0"], params_file=store) as emu:
+        assert (emu.params["RUD_SCALE_DEG"], emu.params["RUD_LIMIT_DEG"], emu.overruled) == (15.0, 10.0, {})
         emu.step(0.1)
         c = MavClient(emu)
         c.mark()
