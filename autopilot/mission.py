@@ -7,13 +7,19 @@ WPL files all convert to and from it (bridge/files/mission.py), one item for one
                  the item, or (hold_s None) until settled within MIS_SETTLE_DEG for MIS_SETTLE_S
     Waypoint     MAV_CMD_NAV_WAYPOINT: line-of-sight guidance along the line from the previous
                  waypoint (speed changes between them do not count; after a hold or a heading
-                 leg, and for the first, from where the vehicle is), until inside the acceptance
-                 circle or abeam of the waypoint (or at the wheel-over point for the next line)
+                 leg, and for the first, from where the vehicle is), until abeam of the waypoint
+                 (fly-over), or at the wheel-over point for the next line (wheel-over;
+                 autopilot/guidance.py); its acceptance radius judges how close it came
     SpeedChange  MAV_CMD_DO_CHANGE_SPEED: the cruise speed from now on (None: no change, MAVLink's −1)
     Hold         MAV_CMD_NAV_LOITER_TIME or MAV_CMD_NAV_DELAY: hold the heading it had, hold_s seconds
 
 The executor runs the mission from its current item; leaving AUTO pauses the item's clock and
 returning resumes it. At the end the vehicle holds its last heading and says so.
+
+Items are numbered for people from 1, as QGroundControl numbers them for a vehicle without a home
+item (`item_number`): the report, the plots, campaign columns (`leg3.`, `wp3.`: the leg or
+waypoint that is item 3) and STATUSTEXT say "item 3" for the third; MAVLink's messages carry the
+0-based seq (MISSION_CURRENT, MISSION_ITEM_REACHED seq 2), which is the index here.
 """
 
 from __future__ import annotations
@@ -25,10 +31,16 @@ from typing import TYPE_CHECKING, Union
 
 from autopilot.geo import LocalFrame, wrap_pi
 from autopilot.guidance import LosState, los_heading, reached, wheel_over_m
+from autopilot.params import WAYPOINT_TURNS as TURNS
 
 if TYPE_CHECKING:
     from autopilot.estimator import Estimate
     from autopilot.firmware import Firmware
+
+
+def item_number(index: int) -> int:
+    """The number people see for the item at this index (MAVLink's seq): counted from 1."""
+    return index + 1
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,7 @@ class Waypoint:
     radius_m: float | None = None  # acceptance radius (None: GUID_WP_RADIUS)
     depth_m: float = 0.0  # carried for the ground station; the vehicle runs at constant depth
     altitude_frame: str = "relative"  # global positions: altitude relative to home, or "amsl"
+    turn: str | None = None  # "fly_over" or "wheel_over" (None: GUID_WP_TURN)
 
     @property
     def local(self) -> bool:
@@ -114,6 +127,8 @@ class MissionExecutor:
         self.paths: dict[int, LosState] = {}  # per waypoint item: its guidance state
         self.started_s: dict[int, float] = {}
         self.reached_s: dict[int, float] = {}
+        # per waypoint item: the acceptance radius it was judged by and its turn (fly_over, wheel_over)
+        self.acceptance: dict[int, tuple[float, str]] = {}
         self.los: LosState | None = None
         self._p = _Progress()
         self._said_done = False
@@ -142,7 +157,7 @@ class MissionExecutor:
         self.reached.append(self.index)
         self.reached_s[self.index] = now_s
         item = self.mission.items[self.index]
-        fw.event(now_s, "info", f"Reached item {self.index} ({type(item).__name__})")
+        fw.event(now_s, "info", f"Reached item {item_number(self.index)} ({type(item).__name__})")
         self.index += 1
         self._p = _Progress()
         self.finished = self.index >= len(self.mission.items)
@@ -176,7 +191,8 @@ class MissionExecutor:
             if isinstance(item, HeadingLeg):
                 if not pr.announced_turn:
                     pr.announced_turn = True
-                    fw.controller.command_turn(item.direction, math.radians(item.rate_dps) if item.rate_dps else None)
+                    fw.command_turn(item.direction, math.radians(item.rate_dps) if item.rate_dps else None,
+                                    item.heading_rad)
                 self.last_heading_rad = item.heading_rad
                 if item.hold_s is not None:
                     if elapsed < item.hold_s - 1e-9:
@@ -191,27 +207,39 @@ class MissionExecutor:
                     if not settled and elapsed < p["MIS_SETTLE_MAX"] - 1e-9:
                         return item.heading_rad
                     if not settled:
-                        fw.event(now_s, "warning", f"Item {self.index}: not settled in {p['MIS_SETTLE_MAX']:g} s, "
+                        fw.event(now_s, "warning", f"Item {item_number(self.index)}: not settled in "
+                                                   f"{p['MIS_SETTLE_MAX']:g} s, "
                                                    "going on")
             elif isinstance(item, Waypoint):
                 turn_rate = math.radians(p["GUID_TURN_RATE"]) * min(1.0, fw.speed_ratio)
                 if self.los is None or self.paths.get(self.index) is not self.los:
                     self.los = LosState(self._path_start(est), item.position(self.frame))
                     self.paths[self.index] = self.los
-                    fw.controller.command_turn(0, turn_rate)
+                    fw.command_turn(0, turn_rate)
                 sp = los_heading(self.los, est.north_m, est.east_m, est.u, est.v, fw.dt, p["GUID_LOOKAHEAD"],
                                  bool(p["GUID_CRAB"]), p["GUID_CRAB_TAU"], p["GUID_KI"])
+                turn = item.turn or TURNS[int(p["GUID_WP_TURN"])]
                 radius = item.radius_m if item.radius_m else p["GUID_WP_RADIUS"]
-                nxt = self._neighbour_waypoint(+1)
-                wo = wheel_over_m(self.los, nxt.position(self.frame) if nxt is not None else None,
-                                  math.hypot(est.u, est.v), turn_rate)
-                if not reached(self.los, radius, wo):
+                wo = None  # fly-over: switch abeam of the waypoint
+                if turn == "wheel_over":
+                    nxt = self._neighbour_waypoint(+1)
+                    wo = wheel_over_m(self.los, nxt.position(self.frame) if nxt is not None else None,
+                                      math.hypot(est.u, est.v), turn_rate)
+                    # an explicit radius is never overridden: the turn starts no farther out than it;
+                    # the default one widens to the wheel-over distance (the point the turn starts at)
+                    wo = min(wo, item.radius_m) if item.radius_m else wo
+                    radius = max(radius, wo)
+                self.acceptance[self.index] = (radius, turn)
+                if not reached(self.los, wo):
                     self.last_heading_rad = sp
                     return sp
+                if self.los.distance_m > radius + 1e-9:
+                    fw.event(now_s, "warning", f"Item {item_number(self.index)}: passed {self.los.distance_m:.1f} m "
+                                               f"from the waypoint, outside its {radius:.3g} m radius")
             elif isinstance(item, SpeedChange) and item.speed_mps is not None:
                 why = fw.set_speed(item.speed_mps, now_s)
                 if why:
-                    fw.event(now_s, "warning", f"Item {self.index}: {why}")
+                    fw.event(now_s, "warning", f"Item {item_number(self.index)}: {why}")
             elif isinstance(item, Hold):
                 if pr.hold_heading_rad is None:
                     pr.hold_heading_rad = est.psi if self.last_heading_rad is None else self.last_heading_rad
@@ -227,4 +255,4 @@ class MissionExecutor:
         return self.last_heading_rad
 
 
-__all__ = ["HeadingLeg", "Hold", "Mission", "MissionExecutor", "MissionItem", "SpeedChange", "Waypoint"]
+__all__ = ["HeadingLeg", "Hold", "Mission", "MissionExecutor", "MissionItem", "SpeedChange", "Waypoint", "item_number"]

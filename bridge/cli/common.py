@@ -14,8 +14,11 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
+EXIT_DIVERGED = 1  # the run's simulation diverged: its report (printed) has null metrics
 EXIT_USAGE = 2
 EXIT_BUG = 3
+EXIT_CODES_HELP = ("exit status: 0 done; 1 the simulation diverged (the report says where; its metrics are null); "
+                   "2 a usage error (one line on stderr); 3 an internal error (a bug); 130 interrupted")
 
 
 class UsageError(Exception):
@@ -106,7 +109,7 @@ def _plot_report(path: str, report: dict, sim, cfg) -> None:
     """The run's time plots (and its track, with waypoints) as `auvemu mission --plot` draws them."""
     from bridge.tools.report import plot_run
 
-    wps = [dict(w, default_radius_m=sim.params["GUID_WP_RADIUS"]) for w in report.get("waypoints") or []]
+    wps = report.get("waypoints") or []
     plot_run(path, sim.recorder.columns(), f"{cfg.name}: {report['controller']} on {cfg.plant_name}", wps or None,
              (cfg.initial.north_m, cfg.initial.east_m))
 

@@ -52,11 +52,11 @@ from pathlib import Path
 from statistics import NormalDist
 from typing import Any, Iterator, Mapping, Sequence
 
-from autopilot.mission import HeadingLeg, Waypoint
+from autopilot.mission import HeadingLeg, Waypoint, item_number
 from autopilot.params import BY_YAML, ParamDef
 from bridge.files import config
 from bridge.files.config import ITEM_SCHEMAS, EVENT_SCHEMAS, SCHEMA, ConfigError, Leaf, _show, _unknown
-from bridge.files.criteria import VARIANT_NAME, Criterion, parse_criteria
+from bridge.files.criteria import VARIANT_NAME, Criterion, item_numbers, parse_criteria
 from bridge.files.shipped import relative_or_shipped
 from bridge.files.text import show_key
 
@@ -179,14 +179,15 @@ class Axis:
 @dataclass(frozen=True)
 class Base:
     """A base mission: its name, its stand-alone mapping (with the campaign's `set:`), where it came
-    from, and what its report holds (its heading legs and waypoints)."""
+    from, and what its report holds: the numbers of its heading legs' and its waypoints' items
+    (autopilot.mission.item_number), which name their columns (leg3., wp4.)."""
 
     name: str
     mapping: dict = field(repr=False)
     source: str
     digest: str  # sha256 of the mission's canonical JSON and of its file's content
-    legs: int
-    waypoints: int
+    legs: tuple[int, ...]
+    waypoints: tuple[int, ...]
     params: Mapping[str, Any] = field(repr=False, compare=False)  # every parameter's value, for scale:
 
 
@@ -235,12 +236,14 @@ class Campaign:
         return [a for a in self.axes if a.random]
 
     @property
-    def legs(self) -> int:
-        return max(b.legs for b in self.bases)
+    def legs(self) -> tuple[int, ...]:
+        """The item numbers that are a heading leg in any base mission (their columns legN.)."""
+        return item_numbers(b.legs for b in self.bases)
 
     @property
-    def waypoints(self) -> int:
-        return max(b.waypoints for b in self.bases)
+    def waypoints(self) -> tuple[int, ...]:
+        """The item numbers that are a waypoint in any base mission (their columns wpN.)."""
+        return item_numbers(b.waypoints for b in self.bases)
 
     @property
     def size(self) -> int:
@@ -441,8 +444,8 @@ def _base(layers: list, content: bytes, source: str, where: str, fixed: dict, na
         cfg = config.assemble([config.check_layer(mapping, f"{source}: set")])
     except ConfigError as e:
         raise ConfigError(f"{e} (mission {cfg.name!r} with the campaign's set:)") from None
-    legs = sum(isinstance(i, HeadingLeg) for i in cfg.mission.items)
-    waypoints = sum(isinstance(i, Waypoint) for i in cfg.mission.items)
+    legs = tuple(item_number(i) for i, item in enumerate(cfg.mission.items) if isinstance(item, HeadingLeg))
+    waypoints = tuple(item_number(i) for i, item in enumerate(cfg.mission.items) if isinstance(item, Waypoint))
     digest = _digest({"mission": mapping, "file": hashlib.sha256(content).hexdigest()})
     return Base(mapping["name"], mapping, source, digest, legs, waypoints, dict(cfg.params))
 

@@ -10,6 +10,7 @@ import re
 
 import pytest
 
+from bridge.files.config import ConfigError
 from bridge.files.criteria import parse_criteria
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 from bridge.tools.campaign.summary import summarize, text
@@ -27,10 +28,11 @@ def row(index: int, mission: str = "step", status: str = "ok", variant: str | No
     return r
 
 
-def judge(rows, criteria, missions=None, variants=(), legs=1):
-    missions = missions or {"step": (legs, 0)}
+def judge(rows, criteria, missions=None, variants=(), legs=(1,)):
+    """`legs`: the item numbers that are a heading leg in any mission (their columns legN.)."""
+    missions = missions or {"step": (legs, ())}
     parsed = parse_criteria(criteria, "c.yaml", METRICS, missions, list(variants))
-    return summarize(rows, parsed, legs, 0, [], worst=3, variants=variants)
+    return summarize(rows, parsed, legs, (), [], worst=3, variants=variants)
 
 
 TAIL = [  # 2 % and 5 % settling of four runs and of a leg without a step (no settling times: not judged)
@@ -81,13 +83,13 @@ def test_abs_of_a_difference_and_a_difference_of_two_legs_of_a_run():
             row(1, leg1_steady_state_error_deg=-0.01, leg2_steady_state_error_deg=0.01,
                 leg1_settling_time_2pct_s=10.0, leg2_settling_time_2pct_s=11.0)]
     s = judge(rows, ["abs(leg2.steady_state_error_deg - leg1.steady_state_error_deg) <= 0.05",
-                     "leg2.settling_time_2pct_s - leg1.settling_time_2pct_s <= 2"], legs=2)
+                     "leg2.settling_time_2pct_s - leg1.settling_time_2pct_s <= 2"], legs=(1, 2))
     a, b = s["criteria"]
     assert (a["samples"], a["violations"], a["value"]) == (2, 1, pytest.approx(0.07))  # one value per run
     assert (b["violations"], b["value"]) == (1, 3.5)
 
 
-STEPS = {"step_20": (1, 0), "step_90": (1, 0)}
+STEPS = {"step_20": ((1,), ()), "step_90": ((1,), ())}
 BY_MISSION = [row(i, m, leg1_settling_time_2pct_s=v) for i, (m, v) in enumerate(
     [("step_20", 10.0), ("step_20", 11.0), ("step_20", 40.0), ("step_90", 20.0), ("step_90", 25.0), ("step_90", 27.0)])]
 
@@ -103,6 +105,28 @@ def test_a_criterion_scoped_to_one_mission_judges_its_runs_alone():
     assert (p95_all["value"], p95_all["met"]) == (40.0, False)
     assert {w["mission"] for w in s["worst"] if w["criterion"].startswith("step_90:")} == {"step_90"}
     assert s["runs_meeting_every_run_criterion"] == 5  # run 2 misses step_20's; step_20's do not judge step_90's
+
+
+def test_a_leg_is_named_by_its_item_number_in_each_mission():
+    """Two missions whose heading legs are different items: step_20's is item 1, turn_90's item 2
+    (after a speed change, say). A criterion without a leg takes each run's own leg; leg1. is item 1,
+    which only step_20 has; one mission's leg is named by its item number there, and another number
+    is refused with the ones it has."""
+    missions = {"step_20": ((1,), ()), "turn_90": ((2,), ())}
+    rows = [row(0, "step_20", leg1_settling_time_2pct_s=10.0), row(1, "step_20", leg1_settling_time_2pct_s=12.0),
+            row(2, "turn_90", leg2_settling_time_2pct_s=30.0)]
+    parsed = parse_criteria(["settling_time_2pct_s <= 20", "turn_90: leg2.settling_time_2pct_s <= 25",
+                             "leg1.settling_time_2pct_s <= 11"], "c.yaml", METRICS, missions)
+    s = summarize(rows, parsed, (1, 2), (), [])
+    every, turn, first = s["criteria"]
+    assert (every["runs"], every["violations"], every["value"]) == (3, 1, 30.0)
+    assert (turn["runs"], turn["violations"], turn["value"]) == (1, 1, 30.0)
+    assert (first["runs"], first["violations"], first["value"]) == (2, 1, 12.0)  # turn_90 has no item 1 leg
+    assert s["metrics"]["settling_time_2pct_s"]["n"] == 3
+    with pytest.raises(ConfigError) as e:
+        parse_criteria(["turn_90: leg1.settling_time_2pct_s <= 25"], "c.yaml", METRICS, missions)
+    assert str(e.value) == ("c.yaml: require[0]: 'turn_90: leg1.settling_time_2pct_s <= 25': leg1: item 1 is not a "
+                            "heading leg of the mission 'turn_90' (N is the item's number); expected one of leg2")
 
 
 def paired_rows():

@@ -206,7 +206,7 @@ def cmd_report(args) -> int:
     meta = store.meta
     variants = list(meta.get("variants") or {})
     criteria = parse_criteria(meta["require"], str(store.path / "_campaign.json"), metric_names(),
-                              {b["name"]: (b["legs"], b["waypoints"]) for b in meta["bases"]}, variants)
+                              {b["name"]: (tuple(b["legs"]), tuple(b["waypoints"])) for b in meta["bases"]}, variants)
     rows = sorted(_declared(store.read().values(), meta), key=lambda r: r["index"])
     summary = _summary(meta["name"], store, rows, criteria, meta["legs"], meta["waypoints"], meta["inputs"],
                        meta["worst"], variants, args)
@@ -236,7 +236,7 @@ def _base(meta: dict, name: str):
     from bridge.files.campaign import Base
 
     b = next(x for x in meta["bases"] if x["name"] == name)
-    return Base(b["name"], b["mapping"], b["source"], b["digest"], b["legs"], b["waypoints"], {})
+    return Base(b["name"], b["mapping"], b["source"], b["digest"], tuple(b["legs"]), tuple(b["waypoints"]), {})
 
 
 def _declared(rows, meta: dict) -> list[dict]:

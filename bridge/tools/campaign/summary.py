@@ -3,12 +3,12 @@ cases, and the failed runs. The same function serves `auvemu campaign FILE` and 
 report RESULTS`.
 
 A metric without a leg (`settling_time_2pct_s`) pools every heading leg of every run (each leg's
-value is one sample), `leg2.settling_time_2pct_s` takes leg 2 only; the same for waypoints. A
-per-run criterion holds for a run when each of its values holds; a run without the metric (a
-mission with no heading legs) is not judged by it; a run that did not finish (status other than ok)
-fails the campaign on its own. A settling time that never came is +inf: it fails any `<=`. pNN is
-the empirical quantile (numpy's "inverted_cdf": the smallest sample with at least NN % of the
-samples at or below it), so that it is always one of the runs' values.
+value is one sample), `leg2.settling_time_2pct_s` takes the heading leg that is item 2 only; the
+same for waypoints. A per-run criterion holds for a run when each of its values holds; a run
+without the metric (a mission with no heading legs) is not judged by it; a run that did not finish
+(status other than ok) fails the campaign on its own. A settling time that never came is +inf: it
+fails any `<=`. pNN is the empirical quantile (numpy's "inverted_cdf": the smallest sample with at
+least NN % of the samples at or below it), so that it is always one of the runs' values.
 
 A criterion scoped to a mission (`step_90: ...`) judges that base mission's runs alone. One that
 reads a variant's metrics (`ideal.rudder_total_variation_deg`) judges each case with its twin,
@@ -39,15 +39,18 @@ def _number(x: Any) -> float | None:
     return None if math.isnan(x) else x
 
 
-def prefixes(family: str, count: int) -> list[str]:
-    """The column prefixes of every leg (family "leg") or waypoint ("wp"): leg1, leg2, ..."""
-    return [f"{family}{i}" for i in range(1, count + 1)]
+def prefixes(family: str, numbers: Sequence[int]) -> list[str]:
+    """The column prefixes of every leg (family "leg") or waypoint ("wp"), `numbers` the items of
+    that kind in any base mission: leg2, leg5, ... (leg2: the heading leg that is item 2)."""
+    return [f"{family}{n}" for n in numbers]
 
 
-def row_values(row: dict, family: str, metric: str, scope: str | None, count: int, absolute: bool = False) -> list[float]:
-    """A row's values of a metric: of one leg or waypoint (scope "leg2"), or of every one."""
+def row_values(row: dict, family: str, metric: str, scope: str | None, numbers: Sequence[int],
+               absolute: bool = False) -> list[float]:
+    """A row's values of a metric: of one leg or waypoint (scope "leg2": the one that is item 2),
+    or of every one (`numbers`: the items of that kind in any base mission)."""
     out = []
-    for p in [scope] if scope else prefixes(family, count):
+    for p in [scope] if scope else prefixes(family, numbers):
         v = _number(row.get(f"{p}.{metric}"))
         if v is not None:
             out.append(abs(v) if absolute else v)
@@ -68,10 +71,11 @@ def aggregate(values: Sequence[float], how: str) -> float:
     return float(np.quantile(a, q, method="inverted_cdf"))
 
 
-def summarize(rows: Iterable[dict], criteria: Sequence[Criterion], legs: int, waypoints: int,
+def summarize(rows: Iterable[dict], criteria: Sequence[Criterion], legs: Sequence[int], waypoints: Sequence[int],
               inputs: Sequence[str], worst: int = 3, variants: Sequence[str] = ()) -> dict:
     """`rows`: the runs, the cases' own and their twins (a row's `variant`: None, or the variant's
-    name it was flown as); `variants`: the campaign's variants, in order."""
+    name it was flown as); `legs`, `waypoints`: the item numbers of each kind in any base mission
+    (their columns legN., wpN.); `variants`: the campaign's variants, in order."""
     order = {None: 0, **{v: i + 1 for i, v in enumerate(variants)}}
     rows = sorted((r for r in rows if r.get("variant") in order), key=lambda r: (r["index"], order[r.get("variant")]))
     cases = [r for r in rows if r.get("variant") is None]
@@ -80,14 +84,14 @@ def summarize(rows: Iterable[dict], criteria: Sequence[Criterion], legs: int, wa
     status: dict[str, int] = {}
     for r in rows:
         status[r["status"]] = status.get(r["status"], 0) + 1
-    counts = {"leg": legs, "wp": waypoints}
+    numbers = {"leg": legs, "wp": waypoints}
 
     def values(c: Criterion, r: dict) -> list[float]:
         def fetch(variant: str | None, column: str) -> float | None:
             src = r if variant is None else twins.get((r["case_id"], variant))
             return None if src is None else _number(src.get(column))
 
-        return c.values(fetch, prefixes(c.family, counts[c.family]))
+        return c.values(fetch, prefixes(c.family, numbers[c.family]))
 
     judged = []
     worst_cases = []
@@ -120,9 +124,9 @@ def summarize(rows: Iterable[dict], criteria: Sequence[Criterion], legs: int, wa
     metrics = {}
     for variant in order:
         done = ok if variant is None else [r for r in rows if r.get("variant") == variant and r["status"] == "ok"]
-        for family, keys, count in (("leg", LEG_KEYS, legs), ("wp", WAYPOINT_KEYS, waypoints)):
+        for family, keys in (("leg", LEG_KEYS), ("wp", WAYPOINT_KEYS)):
             for k in keys:
-                pooled = [x for r in done for x in row_values(r, family, k, None, count)]
+                pooled = [x for r in done for x in row_values(r, family, k, None, numbers[family])]
                 if pooled:
                     metrics[k if variant is None else f"{variant}.{k}"] = quantiles(pooled)
     passed = sum(1 for r in ok if all(all(c.holds(x) for x in values(c, r))
