@@ -63,8 +63,21 @@ class Vehicle:
         finally:
             sel.close()
         self.output: list[str] = []
-        self._reader = threading.Thread(target=lambda: self.output.extend(self.proc.stdout), daemon=True)
+        self._printed = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self._printed:
+                self.output.append(line)
+                self._printed.notify_all()
+
+    def expect(self, text: str, timeout: float = 30.0) -> None:
+        """Wait until the vehicle has printed a line holding `text`."""
+        with self._printed:
+            assert self._printed.wait_for(lambda: any(text in line for line in self.output), timeout), \
+                f"auvemu run never printed {text!r}; it printed:\n" + "".join(self.output[-40:])
 
     def stop(self) -> str:
         """SIGTERM: the vehicle stops cleanly, flushes its logs; its output."""
@@ -119,6 +132,14 @@ class Console:
         """The first line from now on that contains `text`."""
         return self.expect_re(re.escape(text), timeout).string
 
+    def printed(self) -> list[str]:
+        """Every line MAVProxy has printed so far, those no wait has looked at yet included."""
+        while True:
+            try:
+                self.seen.append(self.lines.get_nowait())
+            except queue.Empty:
+                return self.seen
+
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
@@ -153,3 +174,77 @@ class Inbox:
 
     def __iter__(self):
         return iter(list(self.items))
+
+
+class PtyWire:
+    """Pseudo-terminals joined as one wire, for programs that open a serial port by its path:
+    what one writes to its port, every other reads from its own, nothing comes back to the
+    writer (a null-modem cable for two; for `slcan=True`, a CAN bus of slcan adapters: whole
+    lines, only the frames ('T', 't', 'R', 'r'), as each adapter puts on the bus what it is told
+    to send; its own commands, O, C, S8, are the adapter's, ACKed with a CR as an adapter does).
+    Each port is in raw mode from the start, as a UART is. What a reader has not taken yet waits
+    for it, as a USB adapter's flow control keeps it, never cut in the middle of a line. A thread
+    carries the bytes; `close()` stops it."""
+
+    FRAMES = tuple(b"TtRr")
+
+    def __init__(self, ports: int = 2, slcan: bool = False) -> None:
+        import os
+        import tty
+
+        self._os = os
+        self.slcan = slcan
+        self._pairs = [os.openpty() for _ in range(ports)]
+        for master, slave in self._pairs:
+            tty.setraw(slave)  # no line discipline: no echo, no waiting for a newline
+            os.set_blocking(master, False)
+        self.paths = [os.ttyname(slave) for _, slave in self._pairs]
+        self.carried = [0] * ports  # bytes (or slcan frames) that came from each port
+        self._partial = [b""] * ports
+        self._out = [bytearray() for _ in range(ports)]  # waiting for each port's reader
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _take(self, i: int, data: bytes) -> None:
+        """What port i wrote: onto the others' queues (an slcan line whole, or ACKed back)."""
+        if self.slcan:
+            lines = (self._partial[i] + data).split(b"\r")
+            self._partial[i] = lines.pop()
+            frames = [line for line in lines if line and line[0] in self.FRAMES]
+            self.carried[i] += len(frames)
+            self._out[i] += b"\r" * (len(lines) - len(frames))  # the adapter's own commands, ACKed
+            data = b"".join(line + b"\r" for line in frames)
+        else:
+            self.carried[i] += len(data)
+        for j, out in enumerate(self._out):
+            if j != i:
+                out += data
+
+    def _run(self) -> None:
+        import select
+
+        os = self._os
+        masters = [m for m, _ in self._pairs]
+        while not self._stop.is_set():
+            pending = [m for m, out in zip(masters, self._out) if out]
+            readable, writable, _ = select.select(masters, pending, [], 0.05)
+            for fd in readable:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:  # nothing after all, or no one has the port open at the moment
+                    continue
+                self._take(masters.index(fd), data)
+            for fd in writable:
+                out = self._out[masters.index(fd)]
+                try:
+                    del out[:os.write(fd, out)]
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        for m, s in self._pairs:
+            self._os.close(m)
+            self._os.close(s)

@@ -44,7 +44,7 @@ import math
 from typing import NamedTuple
 
 from autopilot.control.design import DesignError, DesignModel
-from autopilot.geo import wrap_pi
+from autopilot.geo import turn_angle, wrap_pi
 
 STEP_SAMPLES = 24  # a step's quintic is checked against the limits at this many points
 MIN_PLAN_S = 2.0  # no plan made again after saturation is shorter than this
@@ -169,20 +169,14 @@ class HeadingReference:
             self._turn = None
             self.turn_cap = rate  # kept across retunes (speed scheduling) until the next turn
             self.r_max = self.r_max_param if rate is None else min(self.r_max_param, rate)
-            delta = wrap_pi(setpoint_rad - psi)
-            if direction > 0 and delta < 0.0:
-                delta += 2.0 * math.pi
-            elif direction < 0 and delta > 0.0:
-                delta -= 2.0 * math.pi
             self._locked_for = setpoint_rad if direction else None
-            return psi + delta
+            return psi + turn_angle(psi, setpoint_rad, direction)
         if setpoint_rad == self._setpoint and self._target is not None:
             return None
         if self._locked_for is not None and setpoint_rad == self._locked_for:
             return None
         self._locked_for = None
-        base = psi if self._target is None else self._target
-        return base + wrap_pi(setpoint_rad - base)
+        return psi + turn_angle(psi, setpoint_rad)  # the shorter way from where the reference is
 
     def _plan(self, target: float, min_duration_s: float | None = None) -> None:
         """The plan from the reference's state to `target` (module docstring). min_duration_s:

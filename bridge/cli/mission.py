@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bridge.cli.common import UsageError, _mission_path, _plot_report, _writable_output
+from bridge.cli.common import EXIT_CODES_HELP, EXIT_DIVERGED, UsageError, _mission_path, _plot_report, _writable_output
 from bridge.cli.options import _bus, _can_options, _mission_run_options, _overrides, _quiet_option
 
 
@@ -25,6 +25,10 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     except MissionFileError as e:
         raise UsageError(str(e)) from None
     defaults = config.load()
+    if home is None and file_home is None and kind_of(src) == "wpl" and kind_of(dst) != "wpl":
+        print(f"auvemu: warning: {src}: no home row (line 0 is a mission item, not a NAV_WAYPOINT home in "
+              f"MAV_FRAME_GLOBAL as ArduPilot and QGroundControl write it); {dst} gets the configuration's home "
+              f"{defaults.home_lat_deg:g}, {defaults.home_lon_deg:g}", file=sys.stderr)
     home = home or file_home or (defaults.home_lat_deg, defaults.home_lon_deg)
     try:
         atomic_write(dst, render(mission, kind_of(dst), home))
@@ -33,6 +37,13 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     except OSError as e:
         raise UsageError(f"{dst}: cannot write: {e.strerror or e}") from None
     lost = _not_held(src, kind_of(src), kind_of(dst), file_home is not None, bool(mission.name))
+    if kind_of(dst) != "yaml":
+        from autopilot.mission import Waypoint, item_number
+
+        flown = [str(item_number(i)) for i, x in enumerate(mission.items) if isinstance(x, Waypoint) and x.turn == "fly_over"]
+        if flown:  # MAVLink's pass radius has "pass through" (0: the vehicle's GUID_WP_TURN) and "pass by" only
+            lost.append(f"turn: fly_over of item{'s' * (len(flown) > 1)} {', '.join(flown)} (written as pass radius 0, "
+                        "which a vehicle reads as its GUID_WP_TURN)")
     if lost:
         print(f"auvemu: warning: {dst}: {HOLDS[kind_of(dst)]}; not written: {', '.join(lost)}", file=sys.stderr)
     print(f"wrote {len(mission.items)} items to {dst}")
@@ -67,7 +78,7 @@ def cmd_mission(args) -> int:
     from bridge.files import config
     from bridge.files.runlog import write_csv
     from bridge.tools import progress
-    from bridge.tools.report import summary_lines
+    from bridge.tools.report import NEVER_STARTED_LOCKSTEP, summary_lines
     from bridge.harness.runner import run_mission
 
     if args.file == "convert":
@@ -100,13 +111,13 @@ def cmd_mission(args) -> int:
     if args.json:
         print(json.dumps(run.report, allow_nan=False))
     else:
-        print("\n".join(summary_lines(run.report)))
+        print("\n".join(summary_lines(run.report, NEVER_STARTED_LOCKSTEP)))
         if not run.finished and not run.report.get("diverged"):  # why the report's "not completed" line
             print(f"mission     stopped by its max_duration_s ({cfg.max_duration_s:g} s)")
         for label, path in (("log", args.log), ("plot", args.plot), ("CAN log", args.can_log)):
             if path:
                 print(f"{label:<11} {path}")
-    return 0
+    return EXIT_DIVERGED if run.report.get("diverged") else 0
 
 
 def register(sub, name: str) -> None:
@@ -119,7 +130,7 @@ def register(sub, name: str) -> None:
                                    "per heading leg and per waypoint (docs/missions.md defines the metrics). "
                                    "auvemu mission convert IN OUT: convert between YAML (.yaml), QGroundControl "
                                    "(.plan) and QGC WPL 110 (.waypoints, .txt; MAVProxy's wp load/save); what the "
-                                   "output format cannot hold is named in a warning.")
+                                   "output format cannot hold is named in a warning. " + EXIT_CODES_HELP + ".")
     m.add_argument("file", metavar="FILE", help="the mission: a .yaml, .plan or WPL file, or the name of a shipped "
                                                f"mission ({', '.join(shipped_missions())}); or 'convert'")
     m.add_argument("extra", nargs="*", default=[], metavar="IN OUT", help=argparse.SUPPRESS)

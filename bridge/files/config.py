@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import yaml
 
 from autopilot.mission import HeadingLeg, Hold, Mission, SpeedChange
-from autopilot.params import BY_NAME, BY_YAML, PARAMS, RETIRED, RETIRED_YAML
+from autopilot.params import BY_NAME, BY_YAML, PARAMS, RETIRED, RETIRED_YAML, WAYPOINT_TURNS
 from plant.actuators import PropellerParams, RudderParams
 from plant.environment import Environment
 from plant.linear import LinearHull
@@ -218,8 +218,12 @@ SCHEMA: dict = {
         "sway_mps": Leaf("float", 0.0, -3.0, 3.0, "m/s"),
         "yaw_rate_dps": Leaf("float", 0.0, -30.0, 30.0, "deg/s"),
         "rudder_deg": Leaf("float", 0.0, -45.0, 45.0, "deg"),
+        "surge_mps": Leaf("float", 0.0, 0.0, 3.0, "m/s",
+                          doc="0: at rest, as ArduPilot SITL starts; the linear model has no surge dynamics and "
+                              "always moves at plant.surge_speed_mps"),
     },
-    "duration_s": Leaf("float", None, 0.0, 1e7, "s", nullable=True, doc="run until the mission ends"),
+    "duration_s": Leaf("float", None, 0.01, 1e7, "s", nullable=True,
+                       doc="until the mission ends; auvemu run: until Ctrl-C"),
     "max_duration_s": Leaf("float", 3600.0, 1.0, 1e7, "s",
                            doc="a mission without a fixed length stops here if it has not finished"),
     "sensors": {
@@ -276,6 +280,8 @@ ITEM_SCHEMAS = {
         "east_m": Leaf("float", None, -LOCAL_MAX_M, LOCAL_MAX_M, "m", nullable=True,
                        doc="give lat_deg/lon_deg instead"),
         "radius_m": Leaf("float", None, 0.5, 500.0, "m", nullable=True, doc="the GUID_WP_RADIUS parameter"),
+        "turn": Leaf("choice", None, choices=tuple(WAYPOINT_TURNS.values()), nullable=True,
+                     doc="the GUID_WP_TURN parameter"),
         "depth_m": Leaf("float", 0.0, -1e4, 1e4, "m"),
         "altitude_frame": Leaf("choice", "relative", choices=("relative", "amsl")),
     },
@@ -338,6 +344,7 @@ class InitialState:
     sway_mps: float = 0.0
     yaw_rate_radps: float = 0.0
     rudder_rad: float = 0.0
+    surge_mps: float = 0.0  # at rest (the linear model: its constant surge, plant.surge_speed_mps)
 
 
 @dataclass(frozen=True)
@@ -626,9 +633,9 @@ def load_mission_layer(path: str | Path) -> Layer:
 
 def read_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | None]:
     """A mission file of any format, and its home point if the file has one: YAML's home (or the
-    default configuration's), a .plan's plannedHomePosition (None if it has none); a WPL file has
-    none (see `bridge.files.mission.to_wpl`). MissionFileError for a ground-station file that
-    cannot be read, ConfigError for a YAML one."""
+    default configuration's), a .plan's plannedHomePosition, a WPL file's home row (None if it has
+    none: `bridge.files.mission.from_wpl`). MissionFileError for a ground-station file that cannot
+    be read, ConfigError for a YAML one."""
     if kind_of(path) == "yaml":
         cfg = load(mission=path)
         return cfg.mission, (cfg.home_lat_deg, cfg.home_lon_deg)
@@ -798,6 +805,7 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
     initial = InitialState(
         math.radians(ini["heading_deg"]), ini["north_m"], ini["east_m"], ini["sway_mps"],
         math.radians(ini["yaw_rate_dps"]), math.radians(ini["rudder_deg"]),
+        pl["surge_speed_mps"] if pl["model"] == "linear" else ini["surge_mps"],
     )
     # Every parameter's value: the table's defaults, except that the firmware's rudder travel and
     # servo full scale, cruise speed and ESC full scale, and its navigation filter's measurement
@@ -821,7 +829,8 @@ def _build(tree: dict, params: dict, items: list, events: list, sources: tuple,
             f"{src}: sensors.esc_status_rate_hz: {esc_rate:g} does not divide the loop rate of {rate} Hz; "
             f"allowed: {hint} Hz"
         )
-    name = tree["name"] or (Path(sources[-1]).stem if sources and sources[-1].endswith((".yaml", ".yml")) else "default")
+    files = [src for src in sources if src.endswith((".yaml", ".yml"))]  # not the command line's overrides
+    name = tree["name"] or (Path(files[-1]).stem if files else "default")
     return SimConfig(
         name=name,
         seed=tree["seed"],
@@ -909,6 +918,23 @@ def _source_of(layers_meta: list[tuple[str, dict]], dotted: str) -> str:
     return found
 
 
+def override_layer(overrides: Mapping[str, Any]) -> Layer:
+    """Dotted-key overrides ({"autopilot.controller": "hosmc"}) as the layer "command line"."""
+    nested: dict = {}
+    for dotted, value in overrides.items():
+        node = nested
+        *head, last = dotted.split(".")
+        for k in head:
+            node = node.setdefault(k, {})
+        node[last] = value
+    return check_layer(nested, "command line")
+
+
+def override_params(overrides: Mapping[str, Any] | None) -> dict[str, float | int]:
+    """The firmware parameters that dotted-key overrides set ({PARAM_NAME: value})."""
+    return override_layer(overrides).params if overrides else {}
+
+
 def load(
     config: str | Path | None = None,
     mission: str | Path | None = None,
@@ -925,14 +951,7 @@ def load(
     if mission is not None:
         layers.append(load_mission_layer(mission))
     if overrides:
-        nested: dict = {}
-        for dotted, value in overrides.items():
-            node = nested
-            *head, last = dotted.split(".")
-            for k in head:
-                node = node.setdefault(k, {})
-            node[last] = value
-        layers.append(check_layer(nested, "command line"))
+        layers.append(override_layer(overrides))
     return assemble(layers)
 
 

@@ -84,6 +84,7 @@ class CommandService:
             M.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._request_protocol_version,
             M.MAV_CMD_GET_HOME_POSITION: self._get_home,
             M.MAV_CMD_PREFLIGHT_STORAGE: self._preflight_storage,
+            M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._reboot,
             M.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
             M.MAV_CMD_MISSION_START: self._mission_start,
         }
@@ -213,19 +214,17 @@ class CommandService:
         return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
 
     def _get_message_interval(self, ch, p: Params7, msg) -> Outcome:
-        """MESSAGE_INTERVAL for any message ID (common.xml: -1 disabled, 0 not available, else the
-        interval): a stream's from its rate, HEARTBEAT's 1 s, anything else 0."""
-        if not (math.isfinite(p.p1) and p.p1 == int(p.p1) and 0 <= p.p1 <= 0xFFFF):
+        """MESSAGE_INTERVAL for the message ID in param1 (superseded by REQUEST_MESSAGE(244),
+        still what MAVProxy and older ground stations send)."""
+        reply = self.v.telemetry.message_interval(p.p1)
+        if reply is None:
             return Outcome(DENIED, f"param1 {p.p1!r}: expected a message ID (0..65535)")
-        interval = self.v.telemetry.interval_us(p.p1)
-        if interval is None:
-            interval = 1_000_000 if int(p.p1) == M.MAVLINK_MSG_ID_HEARTBEAT else 0
-        return Outcome(ACCEPTED, replies=(M.MAVLink_message_interval_message(int(p.p1), interval),))
+        return Outcome(ACCEPTED, replies=(reply,))
 
     def _request_message(self, ch, p: Params7, msg) -> Outcome:
         if not math.isfinite(p.p1):
             return Outcome(DENIED, f"param1 message id {p.p1!r}")
-        replies = self.v.telemetry.on_request(int(p.p1), p.p2)
+        replies = self.v.telemetry.on_request(int(p.p1), p.p2, ch)
         if replies is None:
             return Outcome(UNSUPPORTED)
         if not replies:
@@ -233,7 +232,7 @@ class CommandService:
         return Outcome(ACCEPTED, replies=tuple(replies))
 
     def _request_capabilities(self, ch, p: Params7, msg) -> Outcome:
-        return Outcome(ACCEPTED, replies=(self.v.identity.autopilot_version(),))
+        return Outcome(ACCEPTED, replies=(self.v.identity.autopilot_version(c_cast=self.v.params.c_cast(ch)),))
 
     def _request_protocol_version(self, ch, p: Params7, msg) -> Outcome:
         return Outcome(ACCEPTED, replies=(self.v.identity.protocol_version(),))
@@ -254,6 +253,25 @@ class CommandService:
         if why is None:
             why = self.fw.set_mode(ModeId.AUTO, self.v.now_s)
         return Outcome(ACCEPTED) if why is None else Outcome(DENIED, why)
+
+    def _reboot(self, ch, p: Params7, msg) -> Outcome:
+        """param1 1: reboot the autopilot, as ArduPilot's GCS_MAVLINK::handle_preflight_reboot
+        answers it: FAILED while armed; UNSUPPORTED for any other param1 (0 nothing, 2 shut down, 3
+        stay in the bootloader: there is none here); else ACCEPTED, the ACK sent, and the vehicle
+        restarts after this tick from what is stored (bridge/harness/emulator.py: `reboot`)."""
+        if self.fw.armed:
+            return Outcome(FAILED, "refused while armed; disarm first")
+        if p.p1 != 1.0:
+            what = {0.0: "do nothing", 2.0: "shut down", 3.0: "reboot into the bootloader"}.get(p.p1)
+            return Outcome(UNSUPPORTED, f"param1 {p.p1!r}{f' ({what})' if what else ''}: only 1 "
+                                        "(reboot the autopilot) is offered")
+        if self.v.reboot is None:
+            return Outcome(DENIED, "this vehicle reboots only with its fleet (restart auvemu run)")
+        why = self.v.reboot()
+        if why is not None:
+            return Outcome(FAILED, why)
+        self.v.statustext("notice", "Rebooting")
+        return Outcome(ACCEPTED)
 
     def _preflight_storage(self, ch, p: Params7, msg) -> Outcome:
         """param1: 0 read parameters from storage, 1 write them, 2 reset them to the values the

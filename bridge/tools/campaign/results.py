@@ -12,10 +12,13 @@ in flight: every part on disk is whole, and a run again skips the cases it holds
 complete run the parts are compacted into one (the old ones removed after the new one is whole;
 rows are keyed by case id, the last part wins, so a kill in between loses nothing either).
 
-A row: case_id, index, mission, every varied input by its key path, status (ok, invalid, error,
-timeout, crashed), error, wall_time_s, cpu_time_s, worker, sim_time_s, finished, then legN.<metric> for every
-heading leg and wpN.<metric> for every waypoint of the report (a settling time that never came is
-+inf), and the heading trace (trace_t0_s, trace_dt_s, trace_heading_deg, trace_setpoint_deg).
+A row: case_id, index, mission, variant and variant_of (a twin: the variant it was flown as and its
+case's id; null for a case's own run), every varied input by its key path (a twin's are its
+case's), status (ok, invalid, error, timeout, crashed), error, wall_time_s, cpu_time_s, worker,
+sim_time_s, finished, then legN.<metric> for every heading leg and wpN.<metric> for every waypoint
+of the report, N the number of its item (leg3. is the heading leg that is item 3; a settling time
+that never came is +inf), and the heading trace (trace_t0_s, trace_dt_s, trace_heading_deg,
+trace_setpoint_deg).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from bridge.files.atomic import atomic_write
 from bridge.files.campaign import Campaign
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 
-FORMAT = 1
+FORMAT = 2  # 2: legN. and wpN. name the item's number (1: the Nth leg or waypoint), settling_time_0p5pct_s
 META = "_campaign.json"
 LOCK = "_campaign.lock"
 WORST_DIR = "_worst"
@@ -43,14 +46,14 @@ class ResultsError(Exception):
 
 def columns(campaign: Campaign) -> list[tuple[str, str]]:
     """(name, type) of every column, in order; types: str, int, float, bool, float32_list."""
-    cols = [("case_id", "str"), ("index", "int"), ("mission", "str")]
+    cols = [("case_id", "str"), ("index", "int"), ("mission", "str"), ("variant", "str"), ("variant_of", "str")]
     cols += [(a.path, a.column_type) for a in campaign.axes]
     cols += [("status", "str"), ("error", "str"), ("wall_time_s", "float"), ("cpu_time_s", "float"), ("worker", "str"),
              ("sim_time_s", "float"), ("finished", "bool")]
-    for i in range(1, campaign.legs + 1):
-        cols += [(f"leg{i}.{k}", "float") for k in LEG_KEYS]
-    for i in range(1, campaign.waypoints + 1):
-        cols += [(f"wp{i}.{k}", "bool" if k == "reached" else "float") for k in WAYPOINT_KEYS]
+    for n in campaign.legs:
+        cols += [(f"leg{n}.{k}", "float") for k in LEG_KEYS]
+    for n in campaign.waypoints:
+        cols += [(f"wp{n}.{k}", "bool" if k == "reached" else "float") for k in WAYPOINT_KEYS]
     cols += [("trace_t0_s", "float"), ("trace_dt_s", "float"), ("trace_heading_deg", "float32_list"),
              ("trace_setpoint_deg", "float32_list")]
     return cols
@@ -66,15 +69,16 @@ def _arrow_schema(cols: list[tuple[str, str]]):
 
 def row_of(case, result: dict, campaign: Campaign) -> dict:
     """The row of a finished case (its result from worker.run_case)."""
-    row: dict[str, Any] = {"case_id": case.case_id, "index": case.index, "mission": case.mission, **case.inputs}
+    row: dict[str, Any] = {"case_id": case.case_id, "index": case.index, "mission": case.mission,
+                           "variant": case.variant, "variant_of": case.variant_of, **case.inputs}
     for k in ("status", "error", "wall_time_s", "cpu_time_s", "worker", "sim_time_s", "finished"):
         row[k] = result.get(k)
-    for i, leg in enumerate(result.get("legs") or [], 1):
+    for leg in result.get("legs") or []:
         for k in LEG_KEYS:
-            row[f"leg{i}.{k}"] = leg.get(k)
-    for i, wp in enumerate(result.get("waypoints") or [], 1):
+            row[f"leg{leg['item']}.{k}"] = leg.get(k)
+    for wp in result.get("waypoints") or []:
         for k in WAYPOINT_KEYS:
-            row[f"wp{i}.{k}"] = wp.get(k)
+            row[f"wp{wp['item']}.{k}"] = wp.get(k)
     tr = result.get("trace")
     if tr is not None:
         row.update(trace_t0_s=tr["t0_s"], trace_dt_s=tr["dt_s"], trace_heading_deg=tr["heading_deg"],
@@ -88,10 +92,11 @@ def meta_of(campaign: Campaign) -> dict:
     return {
         "format": FORMAT, "identity": campaign.identity, "name": campaign.name, "source": campaign.source,
         "description": campaign.description, "spec": campaign.spec, "samples": campaign.samples,
-        "size": campaign.size, "require": [c.text for c in campaign.criteria], "worst": campaign.worst,
-        "bases": [{"name": b.name, "source": b.source, "digest": b.digest, "legs": b.legs, "waypoints": b.waypoints,
-                   "mapping": b.mapping} for b in campaign.bases],
-        "inputs": [a.path for a in campaign.axes], "legs": campaign.legs, "waypoints": campaign.waypoints,
+        "size": campaign.size, "runs": campaign.run_count, "require": [c.text for c in campaign.criteria],
+        "worst": campaign.worst, "variants": {v.name: v.overrides for v in campaign.variants},
+        "bases": [{"name": b.name, "source": b.source, "digest": b.digest, "legs": list(b.legs),
+                   "waypoints": list(b.waypoints), "mapping": b.mapping} for b in campaign.bases],
+        "inputs": [a.path for a in campaign.axes], "legs": list(campaign.legs), "waypoints": list(campaign.waypoints),
         "columns": columns(campaign), "code": code_fingerprint(),
     }
 
@@ -151,7 +156,11 @@ class ResultStore:
         except (OSError, ValueError) as e:
             raise ResultsError(f"{self.path / META}: cannot read it: {e}") from None
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise ResultsError(f"{self.path / META}: not a results description of format {FORMAT}")
+            older = isinstance(meta, dict) and isinstance(meta.get("format"), int) and meta["format"] < FORMAT
+            raise ResultsError(f"{self.path / META}: not a results description of format {FORMAT}"
+                               + (f" (it is of format {meta['format']}, from an older auvemu, whose legN. and wpN. "
+                                  "counted legs and waypoints; run the campaign again into another --out)"
+                                  if older else ""))
         return meta
 
     def _lock(self) -> None:
@@ -223,7 +232,8 @@ class ResultStore:
         parts = self.parts()
         if len(parts) <= 1:
             return
-        rows = sorted(self.read().values(), key=lambda r: r["index"])
+        rows = sorted(self.read().values(), key=lambda r: (r["index"], r.get("variant") is not None,
+                                                          r.get("variant") or ""))
         n = int(_PART.match(parts[-1].name).group(1)) + 1
         self._write(self.path / f"part-{n:06d}.parquet", rows)
         for part in parts:
