@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot import estimator as E
+from autopilot import navfilter as N
 from autopilot.control.base import design_model_from
 from autopilot.control.design import DesignModel
 from autopilot.geo import LocalFrame, wrap_pi, yaw_to_quaternion_xyzw
@@ -75,21 +76,21 @@ def test_steady_state_matches_scipy_solve_discrete_are(ratio, figures):
     if figures == "ideal":
         lo = {p.name: p.min for p in Params().table if p.name in ("EST_HDG_NOISE", "EST_RATE_NOISE", "EST_VEL_NOISE")}
         noise = E.NoiseFigures.from_params(Params(values=lo))
-    design = E.filter_design(DesignModel().at_speed(ratio), noise, DT)
-    P_ref = scipy.linalg.solve_discrete_are(design.F.T, E.H_ROWS.T, design.Qd, np.diag(design.R))
+    design = N.filter_design(DesignModel().at_speed(ratio), noise, DT)
+    P_ref = scipy.linalg.solve_discrete_are(design.F.T, N.H_ROWS.T, design.Qd, np.diag(design.R))
     assert np.allclose(design.P_prior, P_ref, rtol=1e-7, atol=1e-12 * np.abs(P_ref).max())
-    S = E.H_ROWS @ P_ref @ E.H_ROWS.T + np.diag(design.R)
-    K_ref = P_ref @ E.H_ROWS.T @ np.linalg.inv(S)
+    S = N.H_ROWS @ P_ref @ N.H_ROWS.T + np.diag(design.R)
+    K_ref = P_ref @ N.H_ROWS.T @ np.linalg.inv(S)
     assert np.allclose(design.K, K_ref, rtol=1e-6, atol=1e-9 * np.abs(K_ref).max())
 
 
 def test_the_recursion_converges_to_the_riccati_solution_from_anywhere():
     """Started far from it (a large initial covariance), the full recursion reaches the DARE."""
-    design = E.filter_design(DesignModel(), NOISE, DT)
+    design = N.filter_design(DesignModel(), NOISE, DT)
     P = np.diag([1.0, 0.1, 1.0, 0.01, 0.01, 1.0])
     for _ in range(40_000):
         P = design.F @ P @ design.F.T + design.Qd
-        for row, var in zip(E.H_ROWS, design.R):
+        for row, var in zip(N.H_ROWS, design.R):
             _, P = joseph_update(P, row, float(var))
     assert np.allclose(P, design.P_post, rtol=1e-5, atol=1e-12)
 
@@ -153,8 +154,8 @@ def fly(est, truth: Truth, seconds: float, rng=None, every: int = 1, sd=(0.3, 0.
     return out
 
 
-def kalman(noise=NOISE, model=None) -> E.KalmanEstimator:
-    return E.KalmanEstimator(model or DesignModel(), DT, noise, FRAME)
+def kalman(noise=NOISE, model=None) -> N.KalmanEstimator:
+    return N.KalmanEstimator(model or DesignModel(), DT, noise, FRAME)
 
 
 def test_the_steady_state_shortcut_equals_the_full_recursion(monkeypatch):
@@ -166,7 +167,7 @@ def test_the_steady_state_shortcut_equals_the_full_recursion(monkeypatch):
     rng = random.Random(3)
     full = fly(b, tb, DT, rng)  # the first solution starts the filter at its steady state ...
     b._P = b.covariance  # ... which the recursion then carries explicitly
-    monkeypatch.setattr(E, "STEADY_TOL", -1.0)  # never back at the steady state: always the recursion
+    monkeypatch.setattr(N, "STEADY_TOL", -1.0)  # never back at the steady state: always the recursion
     full += fly(b, tb, 30.0 - DT, rng)
     assert a.full_ticks == 0 and b.full_ticks == len(full) - 1
     for (ea, *_), (eb, *_) in zip(fast, full):
