@@ -261,6 +261,8 @@ class KalmanEstimator(_Nav):
                 if nav is None:
                     return Estimate(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, delta, 0.0, 0.0, False)
                 self._start(nav)
+        if self._x is None:  # a solution that is not finite starts nothing
+            return Estimate(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, delta, 0.0, 0.0, False)
         v, r, psi, b, d, c = self._x
         m = self.model
         v_dot = m.a11 * v + m.a12 * r + m.b1 * delta
@@ -281,8 +283,13 @@ class KalmanEstimator(_Nav):
         self.innovations = NO_INNOVATIONS
 
     def _start(self, nav: GlobalNavigationSolution) -> None:
-        self._x = [nav.linear_velocity_body[1], nav.angular_velocity_body[2],
-                   wrap_pi(quaternion_xyzw_to_yaw(nav.orientation_xyzw)), 0.0, 0.0, 0.0]
+        x = [nav.linear_velocity_body[1], nav.angular_velocity_body[2],
+             wrap_pi(quaternion_xyzw_to_yaw(nav.orientation_xyzw)), 0.0, 0.0, 0.0]
+        n, e = self.frame.to_local(nav.latitude, nav.longitude)
+        if not math.isfinite(sum(x) + n + e + nav.linear_velocity_body[0]):
+            self._x = None  # the next finite solution starts the filter
+            return
+        self._x = x
         # one solution tells each state to within its sensor's noise, and the gyro's turn-on bias to
         # within the sensor's figure: the filter starts from that, not from the steady state of a
         # filter that has been running, and runs the full recursion until it gets there
@@ -299,7 +306,6 @@ class KalmanEstimator(_Nav):
         self._delta_prev = self.rudder_rad
         self._u = nav.linear_velocity_body[0]
         self._u_var = self._u_r
-        n, e = self.frame.to_local(nav.latitude, nav.longitude)
         self._pos = [n, e]
         self._pos_var = self._pos_r
         self._last_fix = (nav.latitude, nav.longitude)

@@ -7,6 +7,7 @@ rates or not at all, and a covariance that becomes non-finite."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
@@ -158,27 +159,52 @@ def kalman(noise=NOISE, model=None) -> N.KalmanEstimator:
     return N.KalmanEstimator(model or DesignModel(), DT, noise, FRAME)
 
 
+# without the manoeuvre's process noise (EST_MODEL_ERR 0) the covariance goes back to the steady
+# state (STEADY_S after a start from measurement-level covariance) even while the rudder moves, as
+# this file's truth's does all along
+FIXED = dataclasses.replace(NOISE, model_error=0.0)
+STEADY_S = 90.0
+
+
 def test_the_steady_state_shortcut_equals_the_full_recursion(monkeypatch):
     """With a solution every tick the filter skips the covariance arithmetic; forced to run the
     full recursion (scalar Joseph updates) every tick it gives the same estimates."""
-    a, b = kalman(), kalman()
+    a, b = kalman(FIXED), kalman(FIXED)
     ta, tb = Truth(DesignModel()), Truth(DesignModel())
-    fast = fly(a, ta, 30.0, random.Random(3))
-    rng = random.Random(3)
-    full = fly(b, tb, DT, rng)  # the first solution starts the filter at its steady state ...
-    b._P = b.covariance  # ... which the recursion then carries explicitly
+    fast = fly(a, ta, STEADY_S + 30.0, random.Random(3))
     monkeypatch.setattr(N, "STEADY_TOL", -1.0)  # never back at the steady state: always the recursion
-    full += fly(b, tb, 30.0 - DT, rng)
-    assert a.full_ticks == 0 and b.full_ticks == len(full) - 1
-    for (ea, *_), (eb, *_) in zip(fast, full):
-        assert ea.psi == pytest.approx(eb.psi, abs=1e-10)
-        assert ea.r == pytest.approx(eb.r, abs=1e-10) and ea.v == pytest.approx(eb.v, abs=1e-10)
-        assert ea.gyro_bias == pytest.approx(eb.gyro_bias, abs=1e-10)
+    full = fly(b, tb, STEADY_S + 30.0, random.Random(3))
+    # the start (measurement-level covariance) runs the recursion, then the shortcut takes over
+    assert a.steady and 0 < a.full_ticks < STEADY_S / DT and b.full_ticks == len(full) - 1
+    for (ea, *_), (eb, *_) in zip(fast, full):  # equal to 1e-6 of the covariance, at the switch
+        assert ea.psi == pytest.approx(eb.psi, abs=1e-8)
+        assert ea.r == pytest.approx(eb.r, abs=1e-8) and ea.v == pytest.approx(eb.v, abs=1e-8)
+        assert ea.gyro_bias == pytest.approx(eb.gyro_bias, abs=1e-8)
+
+
+def numbers(values) -> list[float]:
+    """A tuple's numbers (a flag left out), None as NaN."""
+    return [math.nan if x is None else float(x) for x in values if not isinstance(x, bool)]
+
+
+def reference_steady_tick(self, x, delta, nav):
+    """The filter's tick at its steady state, as the matrices say it: predict with F and G, correct
+    the three measurements with the steady gain K."""
+    F, G, K = self.F, self.G, self.design.K
+    xs = [sum(F[i, j] * x[j] for j in range(6)) + G[i] * delta for i in range(6)]
+    z = (N.quaternion_xyzw_to_yaw(nav.orientation_xyzw), nav.angular_velocity_body[2], nav.linear_velocity_body[1])
+    y = [wrap_pi(z[0] - xs[2]), z[1] - xs[1] - xs[3], z[2] - xs[0] - xs[5]]
+    new = [xs[i] + sum(K[i, j] * y[j] for j in range(3)) for i in range(6)]
+    new[2] = wrap_pi(new[2])
+    self._x = new
+    s0, s1, s2 = self._S
+    self.innovations = N.Innovations(y[0] ** 2 / s0, y[1] ** 2 / s1, y[2] ** 2 / s2)
 
 
 def reference_steady_step(self, t, x, delta, nav):
-    """The common tick as it reads in its parts (`KalmanEstimator._steady_step` is it in one function)."""
-    self._steady_tick(x, delta, nav)
+    """The common tick as it reads in its parts (`KalmanEstimator._steady_step` is it in one
+    function, with the matrices' zeros left out)."""
+    reference_steady_tick(self, x, delta, nav)
     self._fuse_position(nav)
     x = self._x
     if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + self._pos[0] + self._pos[1] + self._u):
@@ -192,18 +218,18 @@ def reference_steady_step(self, t, x, delta, nav):
 
 
 def test_the_common_tick_in_one_function_equals_its_parts():
-    """`_steady_step` (the tick of nearly every run, flattened for speed) gives bit for bit what
-    `_steady_tick` and `_fuse_position` give in turn: through turns, position fixes held between
+    """`_steady_step` (the tick of a quiet run, flattened for speed) gives what the steady tick as
+    the matrices say it and `_fuse_position` give in turn (to rounding: the sums run in another order): through turns, position fixes held between
     (1 Hz), a current, an outage and the recursion back to the steady state, a retune to another
     speed, and a NaN that resets the filter."""
     import types
 
-    a, b = kalman(), kalman()
+    a, b = kalman(FIXED), kalman(FIXED)
     b._steady_step = types.MethodType(reference_steady_step, b)
     truth = Truth(DesignModel(), sway_offset=0.1, bias=D(0.05))
     rng = random.Random(21)
     fix = None
-    for k in range(6000):
+    for k in range(10000):
         truth.step()
         nav = truth.nav(rng)
         if k % 50:  # the fix is held between fixes, as the sensor does
@@ -212,19 +238,20 @@ def test_the_common_tick_in_one_function_equals_its_parts():
             fix = (nav.latitude, nav.longitude)
         if k == 4500:
             for est in (a, b):
-                est.retune(DesignModel().at_speed(0.7), NOISE)
+                est.retune(DesignModel().at_speed(0.7), FIXED)
         if k == 5000:  # not finite: the state, and so a reset
             nav = nav._replace(angular_velocity_body=(0.0, 0.0, math.nan))
-        arrives = not (300 <= k < 330)  # an outage: the full recursion until the steady state is back
+        arrives = not (4800 <= k < 4830)  # an outage: the full recursion until the steady state is back
         for est in (a, b):
             est.on_rudder(truth.rudder())
             if arrives:
                 est.on_nav(nav)
         ea, eb = a.step(truth.t), b.step(truth.t)
-        assert repr(ea) == repr(eb), k
+        assert ea.valid == eb.valid and np.allclose(numbers(ea), numbers(eb), rtol=1e-12, atol=1e-12), k
+        assert np.allclose(numbers(a.innovations), numbers(b.innovations), rtol=1e-9, atol=1e-12, equal_nan=True), k
     assert a.resets == b.resets > 0 and a.full_ticks == b.full_ticks > 30 and a.steady and b.steady
-    assert repr((a._x, a._pos, a._pos_var, a._u, a._u_var, a._last_fix)) == \
-        repr((b._x, b._pos, b._pos_var, b._u, b._u_var, b._last_fix))
+    assert np.allclose([*a._x, *a._pos, a._pos_var, a._u, a._u_var, *a._last_fix],
+                       [*b._x, *b._pos, b._pos_var, b._u, b._u_var, *b._last_fix], rtol=1e-12, atol=1e-12)
 
 
 def test_the_estimate_beats_the_sensor():
@@ -235,7 +262,7 @@ def test_the_estimate_beats_the_sensor():
     r_err = np.array([math.degrees(e.r - r) for e, _, r, _ in run])
     assert np.sqrt(np.mean(psi_err ** 2)) < 0.1  # the sensor: 0.3°
     assert np.sqrt(np.mean(r_err ** 2)) < 0.03  # the gyro: 0.1°/s
-    assert est.full_ticks == 0  # a solution every tick: the steady state all along
+    assert est.resets == 0
     sd_deg = math.degrees(run[-1][0].heading_sd)
     assert 0.5 * sd_deg < np.sqrt(np.mean(psi_err ** 2)) < 2.0 * sd_deg  # the filter knows its accuracy
 
@@ -302,9 +329,9 @@ def test_solutions_at_a_lower_rate_are_fused_when_they_arrive(every):
 
 
 def test_after_an_outage_the_covariance_returns_to_its_steady_state():
-    est = kalman()
+    est = kalman(FIXED)
     truth = Truth(DesignModel())
-    fly(est, truth, 5.0, random.Random(9))
+    fly(est, truth, STEADY_S, random.Random(9))
     assert est.steady
     for _ in range(25):  # half a second without navigation
         truth.step()
@@ -348,7 +375,8 @@ def test_a_non_finite_covariance_resets_the_filter_and_never_gives_a_nan():
     e = est.step(truth.t)
     assert est.reset_reason == "the covariance is not finite" and est.resets == 1
     assert e.valid and all(math.isfinite(x) for x in e)
-    assert est.steady
+    P = est.covariance  # restarted as at a start: each state within its sensor's noise
+    assert not est.steady and np.all(np.isfinite(P)) and P[2, 2] == pytest.approx(D(0.3) ** 2, rel=0.2)
     assert abs(math.degrees(wrap_pi(e.psi - truth.psi))) < 2.0  # restarted from the solution
 
 
@@ -372,3 +400,20 @@ def test_the_blend_estimator_of_0_1_is_still_selectable():
     assert isinstance(est, E.BlendEstimator) and est.gain == 0.5
     run = fly(est, Truth(DesignModel()), 5.0, None)
     assert abs(math.degrees(wrap_pi(run[-1][0].psi - run[-1][1]))) < 0.05
+
+
+def test_a_solution_that_is_not_finite_starts_nothing_and_the_next_finite_one_does():
+    """At a start or a restart, a NaN in the solution would become the state: no estimate instead
+    (valid False, every number finite), until a finite solution comes."""
+    est = kalman()
+    truth = Truth(DesignModel())
+    truth.step()
+    bad = truth.nav(random.Random(14))._replace(angular_velocity_body=(0.0, 0.0, math.nan))
+    est.on_nav(bad)
+    e = est.step(truth.t)
+    assert not e.valid and all(math.isfinite(x) for x in numbers(e))
+    truth.step()
+    est.on_nav(truth.nav(random.Random(15)))
+    e = est.step(truth.t)
+    assert e.valid and all(math.isfinite(x) for x in numbers(e))
+    assert abs(math.degrees(wrap_pi(e.psi - truth.psi))) < 2.0

@@ -218,9 +218,6 @@ def test_a_new_setpoint_mid_plan_keeps_heading_rate_and_acceleration_continuous(
     assert np.all(np.sign(D(second) - psi[k - 1]) * (psi[k:] - D(second)) <= 1e-12)  # and no overshoot
 
 
-@pytest.mark.xfail(strict=True, reason="a setpoint changed mid-plan is unwrapped about the old target, not about "
-                   "where the reference is (HeadingReference._unwrapped): 1 s into a 170° turn, a new setpoint of "
-                   "-30° turns 330° clockwise instead of 30° anticlockwise")
 def test_a_new_setpoint_mid_plan_is_reached_the_shorter_way_from_where_the_reference_is():
     ref = reference()
     out = fly(ref, lambda t: 170.0 if t < 1.0 else -30.0, 150.0)
