@@ -9,8 +9,7 @@ new ones (missionfile's read_mission moved to files.config) is a view of all of 
 from __future__ import annotations
 
 import importlib
-import importlib.abc
-import importlib.util
+import importlib.machinery
 import sys
 import warnings
 
@@ -46,7 +45,7 @@ def _warn(old: str) -> None:
                   DeprecationWarning, stacklevel=3)
 
 
-class _Alias(importlib.abc.Loader):
+class _Alias:  # a loader (importlib.abc.Loader's protocol; importlib.abc itself costs `import bridge` 90 ms)
     def __init__(self, old: str) -> None:
         self.old = old
 
@@ -71,10 +70,10 @@ class _Alias(importlib.abc.Loader):
         module.__doc__ = f"Moved to {', '.join(MOVED[self.old])} (see bridge._moved)."
 
 
-class _Finder(importlib.abc.MetaPathFinder):
+class _Finder:  # a meta path finder (importlib.abc.MetaPathFinder's protocol)
     def find_spec(self, name, path=None, target=None):
         if name in MOVED and name != "bridge.files":
-            return importlib.util.spec_from_loader(name, _Alias(name))
+            return importlib.machinery.ModuleSpec(name, _Alias(name))
         return None
 
 

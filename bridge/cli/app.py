@@ -9,6 +9,7 @@ import sys
 
 from bridge.cli import registry
 from bridge.cli.common import EXIT_BUG, EXIT_USAGE, Parser, UsageError, check_options
+from bridge.cli.entry import EXIT_INTERRUPTED, INTERRUPTED, was_interrupted
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,11 +46,31 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Nam
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`auvemu ARGS` in this process (sys.argv's unless given): its exit status."""
+    try:
+        return _main(sys.argv[1:] if argv is None else list(argv))
+    except KeyboardInterrupt:
+        print(INTERRUPTED, file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # whoever read stdout stopped (`auvemu params list | head`): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 0
+    except Exception as e:  # a bug: say so in one line unless asked for the traceback
+        if was_interrupted(e):  # Ctrl-C in code that turns exceptions into others (a class body being made)
+            print(INTERRUPTED, file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if os.environ.get("AUVEMU_DEBUG"):
+            raise
+        print(f"auvemu: internal error (a bug; AUVEMU_DEBUG=1 shows the traceback): {type(e).__name__}: {e}",
+              file=sys.stderr)
+        return EXIT_BUG
+
+
+def _main(argv: list[str]) -> int:
     from bridge.bus.canbus import BusSpecError
     from bridge.files.config import ConfigError
     from bridge.files.text import OutputError
 
-    argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in registry.HANDED_OVER:
         return registry.module(argv[0]).main(argv[1:])
     parser = build_parser()
@@ -63,16 +84,3 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, UsageError, OutputError, BusSpecError) as e:
         print(f"auvemu: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("auvemu: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # whoever read stdout stopped (`auvemu params list | head`): not an error
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
-        return 0
-    except Exception as e:  # a bug: say so in one line unless asked for the traceback
-        if os.environ.get("AUVEMU_DEBUG"):
-            raise
-        print(f"auvemu: internal error (a bug; AUVEMU_DEBUG=1 shows the traceback): {type(e).__name__}: {e}",
-              file=sys.stderr)
-        return EXIT_BUG
-

@@ -126,7 +126,6 @@ def _needs() -> None:
 
 def cmd_run(args) -> int:
     from bridge.files import campaign as C
-    from bridge.tools.campaign import engine as E
     from bridge.tools.campaign.results import ResultStore
 
     if args.results is not None:
@@ -147,45 +146,50 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else Path(f"{camp.name}.parquet")
     store = ResultStore.for_campaign(out, camp)
     try:
-        saved = store.read()
-        again = {"error", "timeout", "crashed"} if args.retry_errors else set()
-        todo = [c for c in cases if c.case_id not in saved or saved[c.case_id]["status"] in again]
-        done = len(cases) - len(todo)
-        stats = E.RunStats()
-        workers = 0
-        if todo:
-            from bridge.tools.progress import Bar
-
-            try:
-                with E.Engine(workers=args.workers, cluster=args.cluster) as engine, \
-                        Bar(camp.name, total=len(cases), unit=" runs", quiet=args.quiet) as bar:
-                    def verbose(row, n=[done]):  # noqa: B006 -- a counter
-                        n[0] += 1
-                        bar.write(f"auvemu campaign: {n[0]}/{len(cases)} {row['status']} case {row['case_id']} "
-                                  f"(index {row['index']}) {_secs(row['wall_time_s'])}", file=sys.stderr)
-
-                    workers = engine.workers
-                    bar.set(done)
-                    stats = E.run(camp, todo, store, engine, done=done, on_row=verbose if args.verbose else None,
-                                  bar=bar)
-            except KeyboardInterrupt:
-                n = len([c for c in cases if c.case_id in store.read()])
-                print(f"auvemu campaign: interrupted; {n} of {len(cases)} runs are saved in {out}; the same command "
-                      "resumes", file=sys.stderr)
-                return EXIT_INTERRUPTED
-        rows_by_id = store.read()
-        rows = [rows_by_id[c.case_id] for c in cases if c.case_id in rows_by_id]
-        if len(rows) == len(cases):
-            store.compact()
-        summary = _summary(camp.name, store, rows, camp.criteria, camp.legs, camp.waypoints,
-                           [a.path for a in camp.axes], camp.worst, args)
-        summary.update(expected=len(cases), ran=stats.ran, resumed=done, wall_time_s=round(stats.wall_time_s, 3),
-                       workers=workers, runs_per_minute=E.rate_per_minute(stats.ran, stats.wall_time_s))
-        if args.csv:
-            store.write_csv(args.csv, rows)
-            summary["csv"] = args.csv
+        return _run_cases(camp, cases, store, args)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM, from the pool's start-up to the summary
+        n = len([c for c in cases if c.case_id in store.read()])
+        print(f"auvemu campaign: interrupted; {n} of {len(cases)} runs are saved in {out}; the same command "
+              "resumes", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         store.close()
+
+
+def _run_cases(camp, cases, store, args) -> int:
+    """The campaign's cases not yet in `store`, run; then its summary."""
+    from bridge.tools.campaign import engine as E
+
+    saved = store.read()
+    again = {"error", "timeout", "crashed"} if args.retry_errors else set()
+    todo = [c for c in cases if c.case_id not in saved or saved[c.case_id]["status"] in again]
+    done = len(cases) - len(todo)
+    stats = E.RunStats()
+    workers = 0
+    if todo:
+        from bridge.tools.progress import Bar
+
+        with E.Engine(workers=args.workers, cluster=args.cluster) as engine, \
+                Bar(camp.name, total=len(cases), unit=" runs", quiet=args.quiet) as bar:
+            def verbose(row, n=[done]):  # noqa: B006 -- a counter
+                n[0] += 1
+                bar.write(f"auvemu campaign: {n[0]}/{len(cases)} {row['status']} case {row['case_id']} "
+                          f"(index {row['index']}) {_secs(row['wall_time_s'])}", file=sys.stderr)
+
+            workers = engine.workers
+            bar.set(done)
+            stats = E.run(camp, todo, store, engine, done=done, on_row=verbose if args.verbose else None, bar=bar)
+    rows_by_id = store.read()
+    rows = [rows_by_id[c.case_id] for c in cases if c.case_id in rows_by_id]
+    if len(rows) == len(cases):
+        store.compact()
+    summary = _summary(camp.name, store, rows, camp.criteria, camp.legs, camp.waypoints,
+                       [a.path for a in camp.axes], camp.worst, args)
+    summary.update(expected=len(cases), ran=stats.ran, resumed=done, wall_time_s=round(stats.wall_time_s, 3),
+                   workers=workers, runs_per_minute=E.rate_per_minute(stats.ran, stats.wall_time_s))
+    if args.csv:
+        store.write_csv(args.csv, rows)
+        summary["csv"] = args.csv
     return _finish(summary, args)
 
 

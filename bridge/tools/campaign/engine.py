@@ -12,6 +12,7 @@ crashed. A case past its timeout is stopped by the worker's watchdog (`worker.py
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import signal
@@ -43,13 +44,14 @@ class Engine:
 
     def __init__(self, workers: int | None = None, cluster: str | None = None) -> None:
         try:
-            import dask
-            from distributed import Client, LocalCluster
+            with signals_held():  # the threads Dask starts as it loads must inherit the mask (signals_held)
+                import dask
+                from distributed import Client, LocalCluster
         except ImportError:
             raise CampaignError("campaigns need Dask distributed and pyarrow: pip install 'auvemu[campaign]'") \
                 from None
         _silence_dask()
-        self.cluster = None
+        self.cluster = self.client = None
         self.address = cluster
         if cluster is not None:
             try:
@@ -77,19 +79,23 @@ class Engine:
                         "distributed.worker.profile.enabled": False,
                         "distributed.admin.tick.interval": "1s",
                         "distributed.admin.system-monitor.interval": "5s"}
-            # the pool's processes must not get the terminal's Ctrl-C: the driver stops them cleanly
-            old = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+            # the pool's processes must not get the terminal's Ctrl-C (the driver stops them cleanly), and a
+            # Ctrl-C or SIGTERM while they start must not leave half a cluster: both wait until it is up
             try:
-                with dask.config.set(settings):
+                with signals_held(), dask.config.set(settings):
                     self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                                 dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
                                                 silence_logs=logging.CRITICAL, memory_limit=0)
                     self.client = Client(self.cluster, set_as_default=False)
-            finally:
-                if old is not None:
-                    signal.signal(signal.SIGINT, old)
+            except BaseException:  # a Ctrl-C held during the start-up is raised as the block ends
+                self.close()
+                raise
             self.address = self.cluster.scheduler_address
-        self._check_workers()
+        try:
+            self._check_workers()
+        except BaseException:  # a refusal, or a Ctrl-C now
+            self.close()
+            raise
 
     def _check_workers(self) -> None:
         """Every worker runs this code (the same fingerprint), and has imported the harness."""
@@ -115,17 +121,50 @@ class Engine:
         return len(self.client.nthreads())
 
     def close(self) -> None:
-        try:
-            self.client.close()
-        finally:
-            if self.cluster is not None:
-                self.cluster.close()
+        """Stop the client and the local pool; a Ctrl-C meanwhile waits until they are gone (then raised)."""
+        with signals_held():
+            try:
+                if self.client is not None:
+                    self.client.close()
+            finally:
+                if self.cluster is not None:
+                    self.cluster.close()
 
     def __enter__(self) -> "Engine":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Ctrl-C (SIGINT) and SIGTERM held for the block, then raised as KeyboardInterrupt if one came.
+
+    SIGINT is blocked (pthread_sigmask) rather than ignored: a blocked signal stays pending and is
+    delivered when the block ends, where an ignored one (the old SIG_IGN around the pool's start)
+    was lost, and the whole campaign ran. The mask is inherited by the threads started meanwhile
+    and by the processes they start, so the pool's workers, started by Dask's threads, never get
+    the terminal's Ctrl-C: hence `import distributed`, which starts some of those threads, is in
+    such a block too. SIGTERM, sent to this process alone, is only noted: a handler, unlike a
+    mask, is not inherited by a new program."""
+    if not _main_thread():
+        yield
+        return
+    from multiprocessing import resource_tracker
+
+    # started now, not inside the block: its start unblocks SIGINT and SIGTERM in the thread that starts it
+    resource_tracker.ensure_running()
+    came: list[int] = []
+    old_term = signal.signal(signal.SIGTERM, lambda signum, frame: came.append(signum))
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a pending Ctrl-C is raised here
+        if came:
+            raise KeyboardInterrupt
 
 
 def local_cores() -> int:
