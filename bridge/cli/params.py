@@ -3,6 +3,20 @@
 from __future__ import annotations
 
 from bridge.cli.common import UsageError
+from bridge.files.text import counted
+
+
+def _kept_file_lock(path: str):
+    """The lock `auvemu run` holds on its parameter file (bridge/files/lock.py), for an import into it."""
+    from bridge.files.lock import FileLock, LockError, lock_path
+
+    lock = FileLock(lock_path(path), f"--params {path}", holder="a running auvemu vehicle",
+                    hint="it keeps its parameters there and would overwrite the import; stop it first, or set "
+                         "them from a ground station")
+    try:
+        return lock.acquire()
+    except LockError as e:
+        raise UsageError(str(e)) from None
 
 
 def cmd_params(args) -> int:
@@ -49,7 +63,7 @@ def cmd_params(args) -> int:
                 atomic_write(args.file, paramfile.render(values, fmt))
             except OSError as e:
                 raise UsageError(f"{args.file}: cannot write: {e.strerror or e}") from None
-            print(f"wrote {len(values)} parameters to {args.file} ({fmt} format)")
+            print(f"wrote {counted(len(values), 'parameter')} to {args.file} ({fmt} format)")
         else:
             values = paramfile.read(args.file)
             merged = {**{p.name: p.default for p in PARAMS}, **stored, **values}  # what the vehicle would start with
@@ -57,10 +71,11 @@ def cmd_params(args) -> int:
             if problem:
                 raise UsageError(f"{args.file}: {problem} (with the defaults and the values stored in {args.params}); "
                                  "nothing imported")
-            store.remember(values.items())
-            if not store.save():
-                raise UsageError(f"cannot save: {store.error}")
-            print(f"imported {len(values)} parameters from {args.file} into {args.params}")
+            with _kept_file_lock(args.params):  # a running vehicle's file is its own: refused, naming it
+                store.remember(values.items())
+                if not store.save():
+                    raise UsageError(f"cannot save: {store.error}")
+            print(f"imported {counted(len(values), 'parameter')} from {args.file} into {args.params}")
     except paramfile.ParamFileError as e:
         raise UsageError(str(e)) from None
     return 0

@@ -474,6 +474,20 @@ def read_gcs_mission(path: str | Path) -> tuple[Mission, tuple[float, float] | N
     return from_wpl(text, str(path)), None
 
 
+STORE_SUFFIX = ".plan"
+
+
+def check_store_suffix(path: str | Path) -> None:
+    """A mission store must be named for what it writes: a QGroundControl .plan. Any other name (a
+    YAML mission given as the store) would be overwritten with a .plan's JSON at the first upload,
+    and then refused at the next start."""
+    suffix = Path(path).suffix.lower()
+    if suffix != STORE_SUFFIX:
+        raise MissionFileError(f"{path}: a mission store is written as a QGroundControl .plan file; expected a "
+                               f"name ending in .plan, not {suffix or '(none)'!r} (a mission to fly is --mission "
+                               "FILE; the store keeps the uploads)")
+
+
 class MissionStore:
     """The vehicle's stored mission (a .plan file), written atomically on every accepted upload,
     so that a restart finds the previous or the new mission whole, never a mix."""

@@ -174,6 +174,23 @@ class ParamStore:
         self.values = read(self.path, self.warn)
         return dict(self.values)
 
+    def check_seed(self) -> None:
+        """Refuse (ParamFileError, one line) a seed file that holds no seed or cannot be read: the
+        vehicle's hardware UID comes from it, and a new seed would give the vehicle another
+        identity (ground stations key their settings and logs on it). The file is left as it is
+        for the user to restore or remove; a missing one is made at the first start."""
+        if self.seed_path is None or not self.seed_path.exists():
+            return
+        try:
+            found = re.search(r"^([0-9a-f]{32})\s*$", self.seed_path.read_text("ascii"), re.M)
+        except (OSError, UnicodeDecodeError) as e:
+            reason = getattr(e, "strerror", None) or ("not ASCII text" if isinstance(e, UnicodeDecodeError) else e)
+            raise ParamFileError(f"{self.seed_path}: cannot read the seed of the vehicle's hardware UID: {reason}; "
+                                 "restore it, or remove it for a new UID") from None
+        if not found:
+            raise ParamFileError(f"{self.seed_path}: no seed in it (a line of 32 hex digits), and the vehicle's "
+                                 "hardware UID comes from it; restore it, or remove it for a new UID")
+
     def ensure_seed(self) -> bytes:
         """The vehicle's seed: `FILE.seed`'s, or at the first start a new random one, written there
         atomically; without a parameter file, 16 zero bytes. A seed file that cannot be read or

@@ -19,7 +19,7 @@ numbered directories, which ground stations download as logs (bridge/files/runs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -45,6 +45,13 @@ class Prepared:
     run_cfg: config.SimConfig  # what runs: with the stored parameters
     store: ParamStore
     mission_store: Any  # bridge.files.mission.MissionStore
+    locks: list = field(default_factory=list)  # of the kept files (bridge/files/lock.py), until the vehicle closes
+
+    def release(self) -> None:
+        """The kept files' locks, released (the vehicle has closed, or did not start)."""
+        for lock in self.locks:
+            lock.release()
+        self.locks = []
 
     @property
     def sysid(self) -> int:
@@ -62,18 +69,65 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
     """Read and check what a vehicle starts with: the mission store (loaded when no mission is
     given), the stored parameters (checked with the configuration). Raises MissionFileError or
     ParamFileError, one line naming the file. `fixed`: parameters the stored file may not change
-    (a fleet's system IDs); a stored value that differs is left out, with a warning."""
-    from dataclasses import replace
+    (a fleet's system IDs); a stored value that differs is left out, with a warning. The kept
+    files are locked for this process until `Prepared.release` (the vehicle's close)."""
+    from bridge.files.mission import MissionFileError, MissionStore, check_store_suffix
 
-    from bridge.files.mission import MissionFileError, MissionStore
-    from bridge.files.params import ParamFileError, warn_stderr
-
-    warn = warn or warn_stderr
     if require_mission_items and not cfg.mission.items:
         raise MissionFileError(f"{mission_label}: items: the mission has no items; expected at least one heading, "
                                "waypoint, speed or hold item (without --mission the vehicle waits for one from "
                                "a ground station)")
-    mission_store = MissionStore(mission_file, (cfg.home_lat_deg, cfg.home_lon_deg))
+    if mission_file is not None:
+        check_store_suffix(mission_file)
+    locks = _lock_kept_files(params_file, mission_file)
+    try:
+        return _prepared(cfg, mission_given, params_file, MissionStore(mission_file, (cfg.home_lat_deg, cfg.home_lon_deg)),
+                         fixed, warn, locks)
+    except BaseException:
+        for lock in locks:
+            lock.release()
+        raise
+
+
+# what a second process keeping the same file would lose, and how `auvemu run` gives it others
+KEPT = {"params": ("its parameters", "--params FILE, or none"),
+        "mission": ("the missions uploaded to it", "--mission-store FILE, or none")}
+
+
+def _lock_kept_files(params_file, mission_file) -> list:
+    """The locks of the files a vehicle keeps (bridge/files/lock.py): its parameters (with the seed
+    beside them) and its mission store. Another process holding one refuses the start, naming its
+    PID (ParamFileError, MissionFileError); so does a directory where they cannot be written, before
+    the banner says values "will be kept there"."""
+    from bridge.files.lock import FileLock, LockError, lock_path
+    from bridge.files.mission import MissionFileError
+    from bridge.files.params import ParamFileError
+
+    locks = []
+    try:
+        for path, kind, error in ((params_file, "params", ParamFileError), (mission_file, "mission", MissionFileError)):
+            if path is None:
+                continue
+            what, other = KEPT[kind]
+            lock = FileLock(lock_path(path), str(path), holder="another auvemu vehicle",
+                            hint=f"it keeps {what} there; give this one another file ({other}), or stop that one")
+            try:
+                locks.append(lock.acquire())
+            except LockError as e:
+                raise error(str(e)) from None
+    except BaseException:
+        for lock in locks:
+            lock.release()
+        raise
+    return locks
+
+
+def _prepared(cfg, mission_given, params_file, mission_store, fixed, warn, locks) -> Prepared:
+    from dataclasses import replace
+
+    from bridge.files.params import ParamFileError, warn_stderr
+
+    warn = warn or warn_stderr
     if not mission_given and not cfg.mission.items:  # the store loads when no mission is given
         stored_mission = mission_store.load()  # MissionFileError: one line naming the file
         if stored_mission is not None:
@@ -87,6 +141,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
             else:
                 cfg = replace(cfg, mission=stored_mission, items_source=str(mission_store.path))
     store = ParamStore(params_file)
+    store.check_seed()  # ParamFileError: a seed file that is not one (the hardware UID would change)
     stored = store.load()  # ParamFileError: a one-line message naming the file and line
     for name, value in (fixed or {}).items():
         if name in stored and stored[name] != value:
@@ -99,7 +154,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
         if why:  # each stored value is valid, but not with this configuration
             raise ParamFileError(f"{store.path}: the stored parameters do not work with the configuration: "
                                  f"{why}; change or remove the file")
-    return Prepared(cfg, run_cfg, store, mission_store)
+    return Prepared(cfg, run_cfg, store, mission_store, locks)
 
 
 def open_links(urls, sysid: int, compid: int, where: str | None = None) -> list:
@@ -147,10 +202,14 @@ class Emulator:
         cfg = config.load(config=config_file, mission=mission, overrides=overrides)
         prep = prepare(cfg, mission_given=mission is not None, params_file=params_file, mission_file=mission_file,
                        require_mission_items=require_mission_items, mission_label=mission)
-        links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
-        clock = LockstepClock() if speedup is None else WallClock(speedup)
-        self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
-                    keep_log=keep_log, can_log=can_log, start_mission=start_mission)
+        try:
+            links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
+            clock = LockstepClock() if speedup is None else WallClock(speedup)
+            self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
+                        keep_log=keep_log, can_log=can_log, start_mission=start_mission)
+        except BaseException:
+            prep.release()
+            raise
 
     @classmethod
     def from_prepared(cls, prep: Prepared, links: list, *, clock, log_dir=None, bus: BusSpec | None = None,
@@ -167,6 +226,7 @@ class Emulator:
         self.cfg = prep.cfg
         self.store = prep.store
         self.mission_store = prep.mission_store
+        self._prepared = prep  # its locks, released at close
         try:
             self._open(prep.run_cfg, links, clock, log_dir, bus, signing_passphrase, keep_log, can_log,
                        start_mission, boot_unix_s)
@@ -379,6 +439,7 @@ class Emulator:
             self.csv.close()
         if self.store.error is not None:  # a retry of a save that failed (a reset's empty file too)
             self.store.save()
+        self._prepared.release()
 
     def __enter__(self) -> "Emulator":
         return self

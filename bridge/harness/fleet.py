@@ -74,9 +74,21 @@ class Fleet:
             mission_store=mission_store, can_log=can_log, bus=bus, base_port=base_port,
             ground_station=ground_station)
         p = self.plan
-        preps = [prepare(v.cfg, mission_given=v.mission is not None, params_file=v.params,
-                         mission_file=v.mission_store, require_mission_items=v.mission is not None,
-                         mission_label=v.mission, fixed={"MAV_SYS_ID": v.sysid}) for v in p.vehicles]
+        preps: list = []
+        try:
+            for v in p.vehicles:
+                preps.append(prepare(v.cfg, mission_given=v.mission is not None, params_file=v.params,
+                                     mission_file=v.mission_store, require_mission_items=v.mission is not None,
+                                     mission_label=v.mission, fixed={"MAV_SYS_ID": v.sysid}))
+            self._open(p, preps, host, speedup, log_dir, signing_passphrase, start_mission, keep_log, isolate)
+        except BaseException:
+            for prep in preps:  # their kept files' locks (each vehicle that started released its own)
+                prep.release()
+            raise
+
+    def _open(self, p, preps, host, speedup, log_dir, signing_passphrase, start_mission, keep_log,
+              isolate) -> None:
+        """The fleet's clock, endpoints and vehicles, from what `prepare` checked."""
         rates = [int(prep.run_cfg.params["LOOP_RATE_HZ"]) for prep in preps]
         base = math.lcm(*rates)
         if base > MAX_BASE_RATE_HZ:
@@ -306,6 +318,8 @@ class Fleet:
         for name, emu in zip(self.names, self.vehicles):
             if name not in self.failed:
                 emu.close()
+            else:
+                emu._prepared.release()  # a vehicle stopped by its error keeps its files no longer
         for s in self.shared:
             s.close()
 

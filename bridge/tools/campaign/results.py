@@ -103,7 +103,7 @@ class ResultStore:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.meta: dict | None = None
-        self._lock_fd: int | None = None
+        self._lock_held = None  # bridge.files.lock.FileLock, while this process writes here
 
     # ---- opening ----
     @classmethod
@@ -155,22 +155,19 @@ class ResultStore:
         return meta
 
     def _lock(self) -> None:
+        from bridge.files.lock import FileLock, LockError
+
+        lock = FileLock(self.path / LOCK, f"--out {self.path}", holder="another `auvemu campaign`",
+                        hint="it writes its results there; wait for it, or give another --out")
         try:
-            import fcntl
-        except ImportError:
-            return
-        fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise ResultsError(f"--out {self.path}: another `auvemu campaign` is writing there now") from None
-        self._lock_fd = fd
+            self._lock_held = lock.acquire()
+        except LockError as e:
+            raise ResultsError(str(e)) from None
 
     def close(self) -> None:
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)
-            self._lock_fd = None
+        if self._lock_held is not None:
+            self._lock_held.release()
+            self._lock_held = None
 
     # ---- rows ----
     def parts(self) -> list[Path]:
