@@ -55,6 +55,8 @@ class ParamDef:
             return "one of " + ", ".join(f"{v} ({k})" for k, v in self.choices.items())
         kind = "an integer" if self.integer else "a number"
         unit = f" {self.unit}" if self.unit else ""
+        if self.integer:  # an integer bound in full (1000000, not 1e+06)
+            return f"{kind} in [{int(self.min)}, {int(self.max)}]{unit}"
         return f"{kind} in [{self.min:g}, {self.max:g}]{unit}"
 
     def coerce(self, value) -> float | int:

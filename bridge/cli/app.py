@@ -8,7 +8,7 @@ import os
 import sys
 
 from bridge.cli import registry
-from bridge.cli.common import EXIT_BUG, EXIT_USAGE, Parser, UsageError, check_options
+from bridge.cli.common import EXIT_BUG, EXIT_USAGE, Parser, UsageError, check_options, exit_statuses, version_text
 from bridge.cli.entry import EXIT_INTERRUPTED, INTERRUPTED, was_interrupted
 
 
@@ -19,12 +19,15 @@ def build_parser() -> argparse.ArgumentParser:
         description="Emulated AUV firmware: sliding-mode heading control over DroneCAN, flown over MAVLink. "
                     "Options may come in any order; `auvemu COMMAND --help` describes a command.",
     )
+    ap.add_argument("--version", action="version", version=version_text(),
+                    help="the version and the commit of its source, and exit")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     ap.commands = sub.choices  # main() hands a command's arguments to its own parser (any order)
     for name in registry.COMMANDS:
         registry.module(name).register(sub, name)
     for name, command in sub.choices.items():
         command.prog = f"auvemu {name}"  # not the top-level usage, in its own usage and errors
+        command.epilog = exit_statuses(name)
     return ap
 
 
@@ -34,6 +37,7 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Nam
     import difflib
 
     commands = parser.commands
+    argv = _negative_values(argv)
     if argv and argv[0] in commands:
         args = commands[argv[0]].parse_intermixed_args(argv[1:])
         args.command = argv[0]
@@ -43,6 +47,24 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Nam
         hint = f" (did you mean '{near[0]}'?)" if near else ""
         parser.error(f"{argv[0]!r} is not a command{hint}; the commands: {', '.join(commands)}")
     return parser.parse_args(argv)
+
+
+NEGATIVE_VALUES = ("--home",)  # options whose value may start with a minus sign: --home -35.36,149.17, as SITL's
+
+
+def _negative_values(argv: list[str]) -> list[str]:
+    """`--home -35.36,149.17` as `--home=-35.36,149.17`: argparse takes a word starting with '-' for
+    an option unless it is a plain number."""
+    out = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in NEGATIVE_VALUES and i + 1 < len(argv) and argv[i + 1][:2] in {f"-{d}" for d in "0123456789."}:
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

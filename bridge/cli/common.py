@@ -31,7 +31,13 @@ POSITIVE_OPTIONS = (("speedup", "--speedup", "times real time", False),
 
 
 def check_options(args) -> None:
-    """The numeric options argparse cannot judge: NaN, infinities, zero and negative values."""
+    """What argparse cannot judge, before anything runs: NaN, infinities, zero and negative values;
+    a --plot without matplotlib (refused at the start, not after the whole run)."""
+    if getattr(args, "plot", None):
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise UsageError(f"--plot {args.plot}: plotting needs matplotlib: pip install 'auvemu[plot]'") from None
     for attr, flag, what, zero_ok in POSITIVE_OPTIONS:
         x = getattr(args, attr, None)
         if x is None:
@@ -111,11 +117,59 @@ def _plot_report(path: str, report: dict, sim, cfg) -> None:
              (cfg.initial.north_m, cfg.initial.east_m))
 
 
+# what each command's exit status 1 means, beyond the statuses every command shares (EXIT_STATUSES)
+EXIT_ONE = {
+    "soak": "a limit was broken (memory growth, its slope, time drift)",
+    "fuzz": "a finding",
+    "campaign": "a criterion failed, or a run did not finish",
+}
+
+
+def exit_statuses(command: str) -> str:
+    """The exit statuses of `auvemu COMMAND`, for the end of its --help."""
+    one = f" 1 {EXIT_ONE[command]};" if command in EXIT_ONE else ""
+    ok = "0 stopped by Ctrl-C or SIGTERM once running, as at the end of its duration" if command == "run" else "0 done"
+    return (f"Exit status: {ok};{one} 2 a usage error or a file or option refused (one line on stderr, nothing "
+            f"written); 3 an internal error (a bug); 130 interrupted (Ctrl-C or SIGTERM).")
+
+
+def version_text() -> str:
+    """`auvemu --version` and the run's banner: the package's version (its metadata) and the commit
+    of its source (the checkout's, or the one the wheel was built from)."""
+    from autopilot.build import git_hash, package_version
+
+    commit = git_hash()
+    return f"auvemu {package_version()} ({f'git {commit[:12]}' if commit else 'commit unknown'})"
+
+
 class Parser(argparse.ArgumentParser):
     """argparse, with a command's usage errors in one line as every other user error:
-    `auvemu: error: COMMAND: MESSAGE; usage: USAGE`, exit status 2."""
+    `auvemu: error: COMMAND: MESSAGE; usage: USAGE`, exit status 2. Also: no option taken by a
+    prefix of its name (`--speed 2` is not --speedup), a misspelt option answered with "did you
+    mean", an empty value (`--plot ''`) refused rather than taken for no option, and the exit
+    statuses at the end of every command's --help."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
+        command = (self.prog or "").removeprefix("auvemu").strip()
+        if command and self.epilog is None:
+            self.epilog = exit_statuses(command)
+
+    def parse_known_args(self, args=None, namespace=None):
+        ns, extras = super().parse_known_args(args, namespace)
+        for action in self._actions:
+            value = getattr(ns, action.dest, None) if action.dest != argparse.SUPPRESS else None
+            if value == "" or (isinstance(value, list) and "" in value):
+                what = action.metavar or "a value"
+                if action.option_strings:
+                    self.error(f"{action.option_strings[-1]} '': an empty value; expected {what} (leave the option "
+                               "out for its default)")
+                self.error(f"{what} '': an empty value; expected {what}")
+        return ns, extras
 
     def error(self, message: str):
+        message += self._did_you_mean(message)
         formatter = self.formatter_class(prog=self.prog, width=100_000)  # no wrapping: one line
         formatter.add_usage(self.usage, self._actions, self._mutually_exclusive_groups, prefix="")
         usage = ""
@@ -125,3 +179,17 @@ class Parser(argparse.ArgumentParser):
         command = self.prog.removeprefix("auvemu").strip()
         self.exit(EXIT_USAGE, f"auvemu: error: {command + ': ' if command else ''}{message}; usage: {usage} "
                               f"({self.prog} --help says more)\n")
+
+    def _did_you_mean(self, message: str) -> str:
+        """For `unrecognized arguments: --spedup 2`: the nearest option of this parser's."""
+        import difflib
+
+        if not message.startswith("unrecognized arguments: "):
+            return ""
+        options = [o for a in self._actions for o in a.option_strings if o.startswith("--")]
+        for word in message.removeprefix("unrecognized arguments: ").split():
+            if word.startswith("--"):
+                near = difflib.get_close_matches(word.split("=", 1)[0], options, n=1, cutoff=0.6)
+                if near:
+                    return f" (did you mean {near[0]}?)"
+        return ""

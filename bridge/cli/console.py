@@ -86,11 +86,11 @@ def banner_lines(emu, mission_arg: str | None) -> list[str]:
     where = "uploads are not kept (--mission-store none)" if ms.path is None else f"uploads are kept in {ms.path}"
     items = len(emu.cfg.mission.items)
     if mission_arg:
-        lines.append(f"mission: {emu.cfg.items_source} ({items} items); {where}")
+        lines.append(f"mission: {emu.cfg.items_source} ({counted(items, 'item')}); {where}")
     elif ms.path is not None and emu.cfg.items_source == str(ms.path):
-        lines.append(f"mission: {ms.path}, the stored mission ({items} items); {where}")
+        lines.append(f"mission: {ms.path}, the stored mission ({counted(items, 'item')}); {where}")
     elif items:
-        lines.append(f"mission: {emu.cfg.items_source} ({items} items); {where}")
+        lines.append(f"mission: {emu.cfg.items_source} ({counted(items, 'item')}); {where}")
     else:
         lines.append(f"mission: none loaded; {where}")
     return lines

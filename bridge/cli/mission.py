@@ -9,6 +9,7 @@ from pathlib import Path
 
 from bridge.cli.common import UsageError, _mission_path, _plot_report, _writable_output
 from bridge.cli.options import _bus, _can_options, _mission_run_options, _overrides, _quiet_option
+from bridge.files.text import counted
 
 
 def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
@@ -35,7 +36,7 @@ def cmd_convert(src: str, dst: str, home: tuple[float, float] | None) -> int:
     lost = _not_held(src, kind_of(src), kind_of(dst), file_home is not None, bool(mission.name))
     if lost:
         print(f"auvemu: warning: {dst}: {HOLDS[kind_of(dst)]}; not written: {', '.join(lost)}", file=sys.stderr)
-    print(f"wrote {len(mission.items)} items to {dst}")
+    print(f"wrote {counted(len(mission.items), 'item')} to {dst}")
     return 0
 
 

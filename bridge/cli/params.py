@@ -86,7 +86,7 @@ def register(sub, name: str) -> None:
                        usage="auvemu params list [--params FILE]\n"
                              "       auvemu params export FILE [--params FILE] [--format mavproxy|qgc] [--all]\n"
                              "       auvemu params import FILE [--params FILE]",
-                       description="list: every parameter with its value, unit, range and YAML key; the values "
+                       description="The parameter table and the parameter files. list: every parameter with its value, unit, range and YAML key; the values "
                                    "stored in --params FILE (those set from a ground station or imported) are "
                                    "marked, with their default. export/import: the stored parameters (with --all, "
                                    "every parameter) to or from a MAVProxy .parm or QGroundControl .params file.")

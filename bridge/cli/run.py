@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from bridge.cli.common import UsageError, _log_directory, _logs_opened, _mission_path, _plot_report, _writable_output
+from bridge.cli.common import (UsageError, _log_directory, _logs_opened, _mission_path, _plot_report, _writable_output,
+                               version_text)
 from bridge.cli.console import ConsoleFeed, _fleet_line, _fleet_status_line, _loop_summary, _status_line, banner_lines
 from bridge.cli.options import (PLANTS, PRIORITY_HELP, RATE_HELP, _bus, _can_options, _overrides, _priority,
                                 _prioritised)
@@ -21,6 +22,9 @@ def cmd_run(args) -> int:
             raise UsageError("--signing-passphrase: not valid UTF-8 text; expected the passphrase as text "
                              "(its SHA-256 is the key)") from None
     fleet = args.vehicles is not None or args.fleet is not None
+    if args.sysid is not None and fleet:
+        raise UsageError(f"--sysid {args.sysid}: applies to one vehicle; a fleet numbers its vehicles 1..N "
+                         "(--vehicles N), or its file gives each one its sysid")
     if args.base_port is not None and not fleet:
         raise UsageError(f"--base-port {args.base_port}: applies to a fleet (--vehicles N or --fleet FILE); "
                          "one vehicle takes its endpoints from --mavlink")
@@ -50,7 +54,7 @@ def _run_vehicle(args, real_stdout) -> int:
     endpoints = []
     for url in args.mavlink or ["default"]:
         endpoints.extend(DEFAULT_ENDPOINTS if url == "default" else [url])
-    overrides = _overrides(args)
+    overrides = {**_overrides(args), **_run_overrides(args)}
     prio = _priority(args)
     from bridge.files.params import checked_suffix
 
@@ -63,7 +67,8 @@ def _run_vehicle(args, real_stdout) -> int:
                        bus=_bus(args), signing_passphrase=args.signing_passphrase, start_mission=args.start,
                        keep_log=bool(args.mission), can_log=args.can_log,
                        mission_file=_kept(args.mission_store, "auvemu-mission.plan"),
-                       require_mission_items=bool(args.mission))
+                       require_mission_items=bool(args.mission),
+                       fixed=None if args.sysid is None else {"MAV_SYS_ID": args.sysid}, fixed_by="--sysid")
     except (LinkError, ParamFileError, MissionFileError) as e:
         raise UsageError(str(e)) from None
     _logs_opened([emu])
@@ -84,8 +89,9 @@ def _run_vehicle(args, real_stdout) -> int:
 
         emu.add_task(Task("console", rate_at_most(emu.sim.rate_hz, 10), console))
         print(f"auvemu: vehicle: system {emu.vehicle.sysid}, component {emu.vehicle.compid}, on "
-              f"{', '.join(emu.addresses())}; "
-              f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
+              f"{', '.join(emu.endpoints())}; "
+              f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; {version_text()}; Ctrl-C stops",
+              flush=True)
         for line in banner_lines(emu, args.mission):
             print(f"auvemu: {line}", flush=True)
     try:
@@ -111,6 +117,34 @@ def _run_vehicle(args, real_stdout) -> int:
             _plot_report(args.plot, report, emu.sim, emu.cfg)
             print(f"{'plot':<11} {args.plot}")  # on stderr with --json
     return 0
+
+
+def _run_overrides(args) -> dict:
+    """--home LAT,LON and --sysid N (as ArduPilot SITL's --home and --sysid), checked with the
+    configuration's own ranges: the home's latitude and longitude, MAV_SYS_ID's 1..254."""
+    from autopilot.params import Params
+    from bridge.files.config import SCHEMA
+
+    ov = {}
+    if args.home is not None:
+        parts = args.home.split(",")
+        lat_leaf, lon_leaf = SCHEMA["home"]["lat_deg"], SCHEMA["home"]["lon_deg"]
+        try:
+            lat, lon = (float(x) for x in parts) if len(parts) == 2 else (None, None)
+        except ValueError:
+            lat = lon = None
+        if lat is None or not (lat_leaf.lo <= lat <= lat_leaf.hi and lon_leaf.lo <= lon <= lon_leaf.hi):
+            raise UsageError(f"--home {args.home}: expected LAT,LON in degrees, latitude in [{lat_leaf.lo:g}, "
+                             f"{lat_leaf.hi:g}] and longitude in [{lon_leaf.lo:g}, {lon_leaf.hi:g}] (e.g. "
+                             "--home -35.363,149.165)")
+        ov.update({"home.lat_deg": lat, "home.lon_deg": lon})
+    if args.sysid is not None:
+        p = Params().definition("MAV_SYS_ID")
+        if not p.min <= args.sysid <= p.max:
+            raise UsageError(f"--sysid {args.sysid}: expected a MAVLink system ID in [{int(p.min)}, {int(p.max)}] "
+                             "(255 is the ground stations')")
+        ov["autopilot.mavlink.system_id"] = args.sysid
+    return ov
 
 
 def _kept(path: str | None, default: str) -> str | None:
@@ -158,7 +192,8 @@ def _run_fleet(args, real_stdout) -> int:
         shared = [u for url in args.mavlink for u in ((fleetfile.DEFAULT_GROUND_STATION,) if url == "default"
                                                        else (url,))]
     plan = fleetfile.plan(fleet_file, args.vehicles, config_file=args.config, mission=mission,
-                          overrides=_overrides(args), params=_kept(args.params, "auvemu-{sysid}.parm"),
+                          overrides={**_overrides(args), **_run_overrides(args)},
+                          params=_kept(args.params, "auvemu-{sysid}.parm"),
                           mission_store=_kept(args.mission_store, "auvemu-mission-{sysid}.plan"),
                           can_log=args.can_log, plot=args.plot, bus=_bus(args), base_port=args.base_port,
                           ground_station=shared)
@@ -198,10 +233,11 @@ def _run_fleet(args, real_stdout) -> int:
         fleet.add_task(Task("console", rate_at_most(rate, 10), console))
         for v, emu in zip(plan.vehicles, fleet.vehicles):
             print(f"auvemu: vehicle {v.name}: system {emu.vehicle.sysid}, component {emu.vehicle.compid}, on "
-                  f"{', '.join(emu.addresses())}", flush=True)
+                  f"{', '.join(emu.endpoints())}", flush=True)
         print(f"auvemu: fleet of {len(fleet)} ({plan.source}), shared "
-              f"{', '.join(s.address for s in fleet.shared) or 'none'}; "
-              f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; Ctrl-C stops", flush=True)
+              f"{', '.join(s.endpoint for s in fleet.shared) or 'none'}; "
+              f"{'lockstep' if args.lockstep else f'{args.speedup:g}x real time'}; {version_text()}; Ctrl-C stops",
+              flush=True)
     try:
         with _prioritised(prio, quiet=args.quiet):
             fleet.run(args.duration)
@@ -256,6 +292,10 @@ def register(sub, name: str) -> None:
     r.add_argument("--mission", metavar="FILE", help="load a mission, a file or shipped name (AUTO runs it); a report "
                                                      "is printed at the end (default: the mission store's)")
     r.add_argument("--start", action="store_true", help="arm and start the mission as soon as the nodes are up")
+    r.add_argument("--home", metavar="LAT,LON", help="the vehicle's home and start, in degrees, as SITL's --home "
+                                                     "(default: the configuration's; 36.803,-121.88, Monterey Bay)")
+    r.add_argument("--sysid", type=int, metavar="N", help="the MAVLink system ID, 1-254, over a stored MAV_SYS_ID, "
+                                                          "as SITL's --sysid (default: the configuration's; 1)")
     r.add_argument("--controller", choices=sorted(REGISTRY),
                    help="the heading controller (default: the configuration's; hosmc)")
     r.add_argument("--switching", choices=("sign", "sat"),

@@ -48,6 +48,7 @@ def cmd_schema(args) -> int:
 
 def register(sub, name: str) -> None:
     sc = sub.add_parser(name, help="JSON Schema of a kind of file, for editors (docs/schema.md)",
+                        usage="auvemu schema [KIND] [--out FILE]",
                         description="Print the JSON Schema (draft 2020-12) of a kind of file users edit, generated "
                                     "from the schema tables: config (configuration and mission files; also "
                                     "'configuration', 'mission'), vehicle, fleet or campaign. Without KIND: list "

@@ -18,17 +18,20 @@ def _split_config(args):
     return config.load(config=args.config, mission=mission, overrides=_overrides(args))
 
 
-def _duration(args, cfg) -> float:
+def _duration(args, cfg) -> float | None:
+    """--duration, else the mission's; None (until Ctrl-C, as a hardware-in-the-loop rig runs) without either."""
     if args.duration is not None:
         return args.duration
     if cfg.duration_s is not None:
         return cfg.duration_s
     if cfg.mission.items:
         return cfg.mission_duration_s
-    raise UsageError("give --duration S, or a --mission with legs")
+    return None
 
 
 def _run_split(cls, args, peer: str):
+    import signal
+
     prio = _priority(args)
     cfg = _split_config(args)
     bus = _bus(args) or cfg.bus
@@ -36,13 +39,24 @@ def _run_split(cls, args, peer: str):
         raise UsageError(f"--lockstep --can {bus}: two processes keep lockstep only on a bus that delivers every "
                          f"frame in order (remote:ws://HOST:PORT/, socketcan:IFACE, slcan:PORT); on {bus.interface} "
                          "run both paced (--speedup X)")
+    duration = _duration(args, cfg)  # every usage error before the bus opens
     proc = cls(cfg, bus, lockstep=args.lockstep, clock=_clock(args), can_log=args.can_log,
                startup_wait_s=args.wait)
+
+    def stop(signum, frame):  # Ctrl-C, SIGTERM: the run ends after its tick, and reports
+        if args.lockstep and proc.scheduler.tick == 0:  # still waiting for its peer: nothing to report
+            raise KeyboardInterrupt
+        proc.scheduler.request_stop()
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with _prioritised(prio, quiet=True):
-            proc.run(_duration(args, cfg))
+            proc.run(duration)
     except TimeoutError as e:
         raise UsageError(f"lockstep: {e}; is `auvemu {peer} --lockstep` running on the same bus?") from None
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     return proc
 
 
@@ -76,7 +90,7 @@ def register(sub, name: str) -> None:
 
     func, text = PROCESSES[name]
     sp = sub.add_parser(name, help=text, usage=f"auvemu {name} --can INTERFACE:CHANNEL [options]",
-                        description=text + "; prints a JSON report at the end. Start the autopilot first, then "
+                        description=text[0].upper() + text[1:] + "; prints a JSON report at the end. Start the autopilot first, then "
                                            "the plant, with the same mission (docs/dronecan.md, "
                                            "'Two processes over one bus').")
     sp.add_argument("--mission", metavar="FILE", help="the mission file or shipped name; both processes should "
@@ -98,7 +112,9 @@ def register(sub, name: str) -> None:
                       help="plant and autopilot advance tick by tick together (the plant is the time master)")
     pace.add_argument("--speedup", type=float, default=1.0, metavar="X",
                       help="wall-clock pacing, X times real time (default %(default)g)")
-    sp.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the mission's)")
+    sp.add_argument("--duration", type=float, metavar="S",
+                    help="simulated seconds (default: the mission's; without a mission, until Ctrl-C or SIGTERM, "
+                         "which end the run and print its report)")
     sp.add_argument("--realtime-priority", type=int, metavar="N", help=PRIORITY_HELP)
     sp.add_argument("--wait", type=float, default=30.0, metavar="S",
                     help="lockstep: how long to wait for the other process at start (default %(default)g s)")

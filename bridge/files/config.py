@@ -77,7 +77,8 @@ class Leaf:
             if math.isinf(self.lo) and math.isinf(self.hi):
                 s = f"{kind}{unit}"
             else:
-                s = f"{kind} in [{self.lo:g}, {self.hi:g}]{unit}"
+                b = (lambda x: f"{x:g}" if math.isinf(x) else str(int(x))) if self.kind == "int" else (lambda x: f"{x:g}")
+                s = f"{kind} in [{b(self.lo)}, {b(self.hi)}]{unit}"  # an integer bound in full: 4294967295
         if self.nullable:
             s += f", or null ({self.doc})" if self.doc else ", or null"
         return s
@@ -415,7 +416,16 @@ def read_yaml(path: str | Path) -> dict:
     return data
 
 
+# top-level keys of the other kinds of file, which a mission or configuration is not: what runs them
+OTHER_KINDS = {"vehicles": ("a fleet file (it lists vehicles:)", "auvemu run --fleet FILE"),
+               "vary": ("a campaign file (it has vary:)", "auvemu campaign FILE"),
+               "require": ("a campaign file (it has require:)", "auvemu campaign FILE")}
+
+
 def _unknown(source: str, path: str, key: Any, known) -> ConfigError:
+    if not path and key in OTHER_KINDS:  # not a misspelt key: another kind of file (`auvemu mission FLEETFILE`)
+        what, runs = OTHER_KINDS[key]
+        return ConfigError(f"{source}: {what}, not a mission or configuration; `{runs}` runs it")
     near = difflib.get_close_matches(str(key)[:100], [str(k) for k in known], n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
     where = f"{path}.{show_key(key)}" if path else show_key(key)
@@ -585,6 +595,9 @@ class Layer:
 def check_layer(data: dict, source: str, base_dir: Path | None = None) -> Layer:
     layer = Layer(source, base_dir=base_dir)
     rest = {}
+    other = next((k for k in data if k in OTHER_KINDS), None)
+    if other is not None:  # another kind of file altogether, whatever else it holds
+        raise _unknown(source, "", other, TOP_KEYS)
     for key, value in data.items():
         if key == "autopilot":
             layer.params = _check_autopilot(value, source)

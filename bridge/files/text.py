@@ -19,6 +19,8 @@ def read_utf8(path: str | Path, expected: str) -> str:
     p = Path(path)
     try:
         data = p.read_bytes()
+    except IsADirectoryError:
+        raise TextFileError(f"{show_path(p)}: is a directory; expected {expected}") from None
     except OSError as e:
         raise TextFileError(f"{show_path(p)}: cannot read: {e.strerror or e}") from None
     except ValueError:  # a name with a NUL byte in it (a `vehicle:` key can hold anything)

@@ -65,11 +65,12 @@ class Prepared:
 def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Path | None = None,
             mission_file: str | Path | None = None, require_mission_items: bool = False,
             mission_label: object = None, fixed: Mapping[str, float | int] | None = None,
-            warn: Callable[[str], None] | None = None) -> Prepared:
+            warn: Callable[[str], None] | None = None, fixed_by: str = "the fleet") -> Prepared:
     """Read and check what a vehicle starts with: the mission store (loaded when no mission is
     given), the stored parameters (checked with the configuration). Raises MissionFileError or
     ParamFileError, one line naming the file. `fixed`: parameters the stored file may not change
-    (a fleet's system IDs); a stored value that differs is left out, with a warning. The kept
+    (a fleet's system IDs; `fixed_by` says who fixed them); a stored value that differs is left
+    out, with a warning. The kept
     files are locked for this process until `Prepared.release` (the vehicle's close)."""
     from bridge.files.mission import MissionFileError, MissionStore, check_store_suffix
 
@@ -82,7 +83,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
     locks = _lock_kept_files(params_file, mission_file)
     try:
         return _prepared(cfg, mission_given, params_file, MissionStore(mission_file, (cfg.home_lat_deg, cfg.home_lon_deg)),
-                         fixed, warn, locks)
+                         fixed, fixed_by, warn, locks)
     except BaseException:
         for lock in locks:
             lock.release()
@@ -122,7 +123,7 @@ def _lock_kept_files(params_file, mission_file) -> list:
     return locks
 
 
-def _prepared(cfg, mission_given, params_file, mission_store, fixed, warn, locks) -> Prepared:
+def _prepared(cfg, mission_given, params_file, mission_store, fixed, fixed_by, warn, locks) -> Prepared:
     from dataclasses import replace
 
     from bridge.files.params import ParamFileError, warn_stderr
@@ -145,7 +146,7 @@ def _prepared(cfg, mission_given, params_file, mission_store, fixed, warn, locks
     stored = store.load()  # ParamFileError: a one-line message naming the file and line
     for name, value in (fixed or {}).items():
         if name in stored and stored[name] != value:
-            warn(f"{store.path}: {name} {stored[name]:g} is not used: the fleet gives this vehicle {value:g}")
+            warn(f"{store.path}: {name} {stored[name]:g} is not used: {fixed_by} gives this vehicle {value:g}")
             del stored[name]
     run_cfg = cfg
     if stored:
@@ -196,12 +197,17 @@ class Emulator:
         can_log: str | Path | None = None,
         mission_file: str | Path | None = None,
         require_mission_items: bool = False,
+        fixed: Mapping[str, float | int] | None = None,
+        fixed_by: str = "the fleet",
     ) -> None:
         """Everything that can refuse (configuration, stored files, MAVLink endpoints) is checked
-        before a log file is opened: a refused start leaves what the user saved as it was."""
+        before a log file is opened: a refused start leaves what the user saved as it was.
+        `fixed`: parameters the stored file may not change (`auvemu run --sysid N`), `fixed_by`
+        what fixes them, for the warning."""
         cfg = config.load(config=config_file, mission=mission, overrides=overrides)
         prep = prepare(cfg, mission_given=mission is not None, params_file=params_file, mission_file=mission_file,
-                       require_mission_items=require_mission_items, mission_label=mission)
+                       require_mission_items=require_mission_items, mission_label=mission, fixed=fixed,
+                       fixed_by=fixed_by)
         try:
             links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
             clock = LockstepClock() if speedup is None else WallClock(speedup)
@@ -381,7 +387,12 @@ class Emulator:
         return self.vehicle.links[0].address
 
     def addresses(self) -> list[str]:
+        """A client's connection string for each endpoint (tcp:HOST:PORT for a tcpin:, udpout: for a udpin:)."""
         return [link.address for link in self.vehicle.links]
+
+    def endpoints(self) -> list[str]:
+        """Each endpoint as `--mavlink` names it, with its real port (`auvemu run`'s banner)."""
+        return [link.endpoint for link in self.vehicle.links]
 
     def _own_clock(self) -> None:
         if self.fleet is not None:

@@ -230,10 +230,14 @@ class Fleet:
 
     def run(self, duration_s: float | None = None) -> None:
         """Run until stop(), or for `duration_s` simulated seconds."""
-        if duration_s is None:
-            self.scheduler.run()
-        else:
-            self.scheduler.run(until_s=self.now_s + duration_s)
+        try:
+            if duration_s is None:
+                self.scheduler.run()
+            else:
+                self.scheduler.run(until_s=self.now_s + duration_s)
+        finally:  # each vehicle ran for as long as the fleet's clock did (its report's wall_time_s)
+            for emu in self.vehicles:
+                emu.sim.scheduler.wall_time_s = self.scheduler.wall_time_s
 
     def stop(self) -> None:
         """Ask a running `run()` to return after the current tick (safe from a signal handler)."""

@@ -22,6 +22,7 @@ from typing import Callable, NamedTuple
 from autopilot.modes import MODES, ModeId
 from autopilot.params import ParamError
 from bridge.mavlink.dialect import mavlink as M
+from bridge.files.text import counted
 from bridge.mavlink.links import Channel
 
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = (
@@ -278,7 +279,7 @@ class CommandService:
                 params.update(values, allow_readonly=True)  # all or none
             except ParamError as e:
                 return Outcome(FAILED, f"{store.path.name}: {e}")
-            self.v.statustext("info", f"Loaded {len(values)} parameters from {store.path.name}")
+            self.v.statustext("info", f"Loaded {counted(len(values), 'parameter')} from {store.path.name}")
             return Outcome(ACCEPTED)
         # reset: to what the vehicle starts with when no file is stored, the configuration's values
         # (they design, but must fit the rudder full scale in effect until a reboot)

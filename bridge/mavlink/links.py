@@ -13,7 +13,9 @@ what does not fit, and the drop is counted.
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import io
 import hashlib
 import hmac
 import socket
@@ -141,7 +143,17 @@ class Link:
 
     @property
     def address(self) -> str:
+        """A pymavlink connection string a client uses to reach this endpoint."""
         return self.url
+
+    @property
+    def endpoint(self) -> str:
+        """The endpoint as `--mavlink` names it (the vehicle's side), with the port it really has."""
+        return self.url
+
+
+def _hostport(host: str, port: int) -> str:
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
 
 
 class TcpServerLink(Link):
@@ -164,8 +176,11 @@ class TcpServerLink(Link):
 
     @property
     def address(self) -> str:
-        host = self.sock.getsockname()[0]
-        return f"tcp:{host}:{self.port}"
+        return f"tcp:{_hostport(self.sock.getsockname()[0], self.port)}"
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcpin:{_hostport(self.sock.getsockname()[0], self.port)}"
 
     def _accept(self) -> None:
         while True:
@@ -258,9 +273,14 @@ class UdpLink(Link):
 
     @property
     def address(self) -> str:
+        if self.listen:  # a client sends here
+            return f"udpout:{_hostport(*self.sock.getsockname()[:2])}"
+        return self.url
+
+    @property
+    def endpoint(self) -> str:
         if self.listen:
-            host, port = self.sock.getsockname()[:2]
-            return f"udpout:{host}:{port}"
+            return f"{self.url.partition(':')[0]}:{_hostport(*self.sock.getsockname()[:2])}"
         return self.url
 
     def _send(self, data: bytes) -> None:
@@ -303,8 +323,9 @@ class MavutilLink(Link):
         from pymavlink import mavutil
 
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
-                                                   dialect="all", autoreconnect=True)
+            with contextlib.redirect_stdout(io.StringIO()):  # mavutil prints "[Errno 111] ... sleeping" as it retries
+                self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
+                                                       dialect="all", autoreconnect=True)
         except Exception as e:  # mavutil raises many kinds for a bad device or host
             why = e.strerror if isinstance(e, OSError) and e.strerror else one_line(str(e) or type(e).__name__)
             raise LinkError(f"{_where(url, where)}: cannot open: {why}") from None
@@ -343,6 +364,9 @@ def open_link(url: str, sysid: int, compid: int, where: str | None = None) -> Li
     if not sep or scheme not in _SCHEMES:
         raise LinkError(f"{_where(url, where)}: expected a pymavlink connection string: {FORMS}")
     host, port = _split_host_port(rest, url, where)
+    if port == 0 and scheme in ("udpout", "udpbcast", "tcp"):
+        raise LinkError(f"{_where(url, where)}: port 0 names no peer; {scheme}: sends to (or connects to) a port, "
+                        f"expected 1 to 65535 (port 0, any free port, is for the endpoints that listen: tcpin:, udpin:)")
     if scheme == "tcpin":
         return TcpServerLink(url, host, port, sysid, compid, where)
     if scheme in ("udpout", "udpbcast"):

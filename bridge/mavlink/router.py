@@ -71,6 +71,10 @@ class SharedLink:
     def address(self) -> str:
         return self.link.address
 
+    @property
+    def endpoint(self) -> str:
+        return self.link.endpoint
+
     def view(self, sysid: int, compid: int) -> "RoutedView":
         if sysid in self.views:
             raise ValueError(f"{self.link.url}: two vehicles with system ID {sysid} on one endpoint")

@@ -7,7 +7,7 @@ import math
 import textwrap
 from pathlib import Path
 
-from bridge.files.text import OutputError
+from bridge.files.text import OutputError, counted
 
 
 def _fmt(x, unit: str, digits: int) -> str:
@@ -76,13 +76,14 @@ def warning_lines(report: dict) -> list[str]:
 
 def summary_lines(report: dict) -> list[str]:
     loop = report["loop"]
-    rt = report["sim_time_s"] / report["wall_time_s"] if report["wall_time_s"] > 0 else math.inf
+    wall = report["wall_time_s"]  # under a clock's resolution for a very short run: no ratio to show
+    rt = f" ({report['sim_time_s'] / wall:,.0f}× real time)" if wall > 0 else ""
     lines = [
         f"mission     {report['mission']}",
         f"plant       {report['plant']}",
         f"controller  {report['controller']}",
-        f"loop        {loop['rate_hz']} Hz, {loop['ticks']} ticks, {loop['overruns']} overruns",
-        f"time        {report['sim_time_s']:.1f} s simulated in {report['wall_time_s']:.2f} s ({rt:,.0f}× real time)",
+        f"loop        {loop['rate_hz']} Hz, {counted(loop['ticks'], 'tick')}, {counted(loop['overruns'], 'overrun')}",
+        f"time        {report['sim_time_s']:.1f} s simulated in {wall:.2f} s{rt}",
         *warning_lines(report),
         "",
         "leg  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",

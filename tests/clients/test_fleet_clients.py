@@ -39,7 +39,7 @@ def test_mavsdk_sees_three_autopilots_and_a_script_turns_vehicle_two_alone(tmp_p
                     store="mission-{sysid}.plan")
     tcp = {}
     for line in fleet.banner:
-        found = re.match(r"auvemu: vehicle (\S+): system (\d+), component 1, on tcp:127\.0\.0\.1:(\d+), udpout:127\.0\.0\.1:(\d+)", line)
+        found = re.match(r"auvemu: vehicle (\S+): system (\d+), component 1, on tcpin:127\.0\.0\.1:(\d+), udpout:127\.0\.0\.1:(\d+)", line)
         if found:
             assert int(found.group(4)) == udp  # every vehicle on the one shared endpoint
             tcp[int(found.group(2))] = int(found.group(3))

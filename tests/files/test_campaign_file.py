@@ -78,7 +78,7 @@ def error(tmp_yaml, text: str) -> str:
     (STEP + "vary:\n  seed: {uniform: [0.2, 0.7]}\nsamples: 2\n", "vary.seed.uniform: [0.2, 0.7] holds no whole number"),
     # samples
     (STEP + "vary:\n  plant.linear.b1: {scale: [0.5, 1.5]}\nsamples: 0\n",
-     "samples: 0 is out of range; expected an integer in [1, 1e+06]"),
+     "samples: 0 is out of range; expected an integer in [1, 1000000]"),
     (STEP + "vary:\n  plant.linear.b1: {scale: [0.5, 1.5]}\n", "samples: missing; vary draws plant.linear.b1 at random"),
     (STEP + "vary:\n  autopilot.rate_hz: {grid: [50, 100]}\nsamples: 4\n",
      "samples: 4: vary has no random distribution (only grid)"),
@@ -118,7 +118,7 @@ def test_a_yaml_syntax_error_names_the_campaign_file(tmp_yaml):
 
 def test_samples_on_the_command_line_are_checked_like_the_file(tmp_yaml):
     p = tmp_yaml(STEP + "vary:\n  plant.linear.b1: {scale: [0.5, 1.5]}\nsamples: 3\n", "c.yaml")
-    with pytest.raises(ConfigError, match=r"^--samples 0 is out of range; expected an integer in \[1, 1e\+06\]$"):
+    with pytest.raises(ConfigError, match=r"^--samples 0 is out of range; expected an integer in \[1, 1000000\]$"):
         C.load(p, METRICS, samples=0)
     assert C.load(p, METRICS, samples=7).size == 7
 

@@ -59,7 +59,9 @@ def test_a_malformed_connection_string_is_refused_in_one_line(url, message):
 
 
 @pytest.mark.parametrize("url, message", [b for b in BAD if b[0] in (
-    "bogus:xyz", "udpout:", "udpout:127.0.0.1", "tcpin:host:abc", "udpout:127.0.0.1:-5", "serial:", "")])
+    "bogus:xyz", "udpout:", "udpout:127.0.0.1", "tcpin:host:abc", "udpout:127.0.0.1:-5", "serial:")] + [
+    ("", "run: --mavlink '': an empty value; expected URL (leave the option out for its default); usage: auvemu run "
+         "[options] (auvemu run --help says more)")])  # an empty value: refused by the parser, as any option's
 def test_auvemu_run_refuses_a_malformed_mavlink_in_one_line_exit_2(url, message, tmp_path):
     r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "--mavlink", url, "--duration", "1",
                         "--lockstep", "--params", "none", "--mission-store", "none"],

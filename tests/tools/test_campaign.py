@@ -327,7 +327,7 @@ def test_a_results_directory_of_another_campaign_is_refused(small, tmp_path):
 @pytest.mark.parametrize("args, expect", [
     (["--workers", "0"], "--workers 0: expected a number of worker processes in [1, 1024]"),
     (["--timeout", "nan"], "--timeout nan: expected a finite number of seconds > 0"),
-    (["--samples", "0"], "--samples 0 is out of range; expected an integer in [1, 1e+06]"),
+    (["--samples", "0"], "--samples 0 is out of range; expected an integer in [1, 1000000]"),
     (["--cluster", "127.0.0.1:8786"], "--cluster 127.0.0.1:8786: expected a Dask scheduler address, tcp://HOST:PORT"),
     (["--out", "{file}"], "--out {file}: is a file; expected a results directory"),
     (["--plot", "{file}"], "--plot {file}: is a file; expected a directory"),

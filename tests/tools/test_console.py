@@ -45,7 +45,7 @@ def test_the_banner_names_the_parameter_file_and_the_values_it_changes(tmp_path)
 def test_the_banner_names_the_mission_and_where_uploads_go(tmp_path):
     lines = run(tmp_path, "--mission", "paper_step", "--mission-store", tmp_path / "m.plan")
     # the shipped mission where the vehicle's own install keeps it (.ci/run: site-packages, not this clone)
-    found = re.fullmatch(r"auvemu: mission: (\S+) \(1 items\); uploads are kept in (\S+)", lines[2])
+    found = re.fullmatch(r"auvemu: mission: (\S+) \(1 item\); uploads are kept in (\S+)", lines[2])
     assert found and found.group(2) == str(tmp_path / "m.plan"), lines[2]
     named = Path(found.group(1))
     assert named.parts[-2:] == ("missions", "paper_step.yaml") and named.is_absolute()

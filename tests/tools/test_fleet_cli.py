@@ -49,9 +49,10 @@ def test_the_console_has_a_line_per_vehicle_and_names_every_text(tmp_path):
                "--mission-store", "none", "--log-dir", tmp_path / "logs")
     lines = r.stdout.splitlines()
     banner = [line for line in lines if line.startswith("auvemu: vehicle")]
-    assert [re.match(r"auvemu: vehicle (auv\d): system (\d), component 1, on tcp:127\.0\.0\.1:\d+, udpout:127\.0\.0\.1:9$", b).groups()
+    assert [re.match(r"auvemu: vehicle (auv\d): system (\d), component 1, on tcpin:127\.0\.0\.1:\d+, udpout:127\.0\.0\.1:9$", b).groups()
             for b in banner] == [("auv1", "1"), ("auv2", "2"), ("auv3", "3")]
-    assert re.search(r"^auvemu: fleet of 3 \(--vehicles 3\), shared udpout:127\.0\.0\.1:9; lockstep; Ctrl-C stops$",
+    assert re.search(r"^auvemu: fleet of 3 \(--vehicles 3\), shared udpout:127\.0\.0\.1:9; lockstep; "
+                     r"auvemu \S+ \((git [0-9a-f]{12}|commit unknown)\); Ctrl-C stops$",
                      r.stdout, re.M)
     at_ten = [line for line in lines if re.match(r" +10\.0 s  ", line)]
     assert [line.split()[2] for line in at_ten] == ["auv1", "auv2", "auv3", "fleet"]

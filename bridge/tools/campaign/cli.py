@@ -33,6 +33,7 @@ def metric_names() -> dict:
 def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser) -> argparse.ArgumentParser:
     """`auvemu campaign`'s options (`parser_class`: the CLI's, with one-line usage errors)."""
     ap = parser_class(
+        allow_abbrev=False,  # --work is not --workers
         prog="auvemu campaign",
         usage="auvemu campaign FILE [--workers N | --cluster tcp://HOST:8786] [--out DIR] [--samples N]\n"
               "                       [--timeout S] [--retry-errors] [--csv FILE] [--plot DIR] [--json] [--verbose]\n"

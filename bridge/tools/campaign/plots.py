@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Sequence
 
 from bridge.files.campaign import Criterion
+from bridge.files.text import counted
 from bridge.files.text import OutputError
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 from bridge.tools.campaign.summary import row_values
@@ -109,7 +110,7 @@ def _cdf(path: Path, ok: list[dict], present, criteria, counts, name: str) -> Pa
         ax.grid(alpha=0.3)
         if any(c.metric == m for c in criteria):
             ax.legend(fontsize=7, loc="lower right")
-    return _finish(plt, fig, path, f"{name}: empirical CDFs over {len(ok)} runs (red: requirements)")
+    return _finish(plt, fig, path, f"{name}: empirical CDFs over {counted(len(ok), 'run')} (red: requirements)")
 
 
 def _envelope(path: Path, ok: list[dict], name: str) -> Path:
@@ -141,7 +142,7 @@ def _envelope(path: Path, ok: list[dict], name: str) -> Path:
         ax.plot(t, ref_med, color="k", lw=1.0, ls="--", label="setpoint (median)")
         ax.set_xlabel("t [s]")
         ax.set_ylabel("heading [°]")
-        ax.set_title(f"{mission}: {len(runs)} runs", fontsize=10)
+        ax.set_title(f"{mission}: {counted(len(runs), 'run')}", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
     return _finish(plt, fig, path, f"{name}: heading envelope")

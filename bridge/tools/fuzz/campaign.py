@@ -209,6 +209,7 @@ def _atheris(targets: tuple[str, ...], n_inputs: int, seed: int, corpus: str | N
 def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser) -> argparse.ArgumentParser:
     """`auvemu fuzz`'s options (`parser_class`: the CLI's, with one-line errors)."""
     ap = parser_class(
+        allow_abbrev=False,  # --input is not --inputs
         prog="auvemu fuzz",
         usage="auvemu fuzz [options]",
         description="Fuzz the vehicle's inputs in-process, in simulated time: MAVLink bytes, CAN frames, "
