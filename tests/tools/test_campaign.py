@@ -173,18 +173,29 @@ def test_a_dask_cluster_on_loopback_gives_the_rows_of_the_local_run(small, tmp_p
         _stop(procs)
 
 
-def test_an_unreachable_cluster_is_one_line_within_ten_seconds(small, tmp_path):
+def test_an_unreachable_cluster_is_one_line_within_ten_seconds(small, tmp_path, monkeypatch):
+    """Within ten seconds: the client is given CONNECT_TIMEOUT_S (5 s), checked here as the argument
+    it gets, not as a wall time that a loaded machine would stretch."""
     import socket
-    import time
+
+    import distributed
 
     s = socket.socket()
     s.bind(("127.0.0.1", 0))  # a port nobody listens on
     port = s.getsockname()[1]
     s.close()
-    t0 = time.perf_counter()
+    given = []
+
+    def client(address, timeout=None, **kw):
+        given.append((address, timeout))
+        raise OSError("refused")
+
+    monkeypatch.setattr(distributed, "Client", client)
+    with pytest.raises(E.CampaignError, match=rf"^--cluster tcp://127.0.0.1:{port}: cannot reach a Dask scheduler"):
+        E.Engine(cluster=f"tcp://127.0.0.1:{port}")
+    assert given == [(f"tcp://127.0.0.1:{port}", f"{E.CONNECT_TIMEOUT_S}s")] and E.CONNECT_TIMEOUT_S <= 10
     r = auvemu("campaign", small[0], "--cluster", f"tcp://127.0.0.1:{port}", "--out", tmp_path / "x.parquet",
                cwd=tmp_path)
-    assert time.perf_counter() - t0 < 10.0 + 8.0  # the error within 10 s, plus this interpreter's start-up
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1
     assert r.stderr.startswith(f"auvemu: error: --cluster tcp://127.0.0.1:{port}: cannot reach a Dask scheduler there")

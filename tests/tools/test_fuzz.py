@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+import sys
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -773,15 +774,25 @@ def test_hostile_file_is_refused_in_one_short_line_naming_the_file(files, kind, 
 
 
 def test_an_alias_bomb_in_the_autopilot_section_is_refused_at_once(files):
-    import time
-
+    """At once: counted in Python function calls (the same on any machine, fast or loaded), not in
+    seconds. Walking the bomb's 10**9 leaves would take at least that many; its refusal takes
+    21 480 (measured), and the bound leaves room for the loader's own changes."""
     lines = ["a: &l0 {a: 1, b: 1, c: 1, d: 1, e: 1, f: 1, g: 1, h: 1, i: 1, j: 1}"]
     for i in range(1, 9):  # 10**9 leaves if walked
         lines.append(f"b{i}: &l{i} {{" + ", ".join(f"{k}: *l{i - 1}" for k in "abcdefghij") + "}")
     doc = "anchors:\n" + "\n".join("  " + x for x in lines) + "\nautopilot: *l8\n"
-    t = time.perf_counter()
-    load_error(files, "config", doc.encode())
-    assert time.perf_counter() - t < 2.0
+    calls = [0]
+
+    def count(frame, event, arg):
+        if event == "call":
+            calls[0] += 1
+
+    sys.setprofile(count)
+    try:
+        load_error(files, "config", doc.encode())
+    finally:
+        sys.setprofile(None)
+    assert 0 < calls[0] < 1_000_000
 
 
 def test_error_messages_keep_their_shape_for_ordinary_mistakes(tmp_yaml):

@@ -1,7 +1,12 @@
 """Progress bars of the long commands (bridge/tools/progress.py): drawn on stderr only when stdout
 and stderr are both terminals, never with --quiet or without tqdm, never before a few seconds,
 and never in the way of what goes to stdout; the harness's progress hook leaves a run unchanged
-tick for tick. Terminals are real ones: a pseudo-terminal (pty) with a window size."""
+tick for tick. Terminals are real ones: a pseudo-terminal (pty) with a window size.
+
+Nothing asserted depends on how fast the machine is: a bar's frames are drawn at every update
+(tqdm's mininterval 0 and miniters 1, no redraw throttle) where a test looks for one, the delay
+before a bar is one no run reaches, and the real-time factor is worked out on a clock the test
+moves."""
 
 from __future__ import annotations
 
@@ -64,15 +69,25 @@ def short_mission(tmp_path):
     return str(p)
 
 
-NOW = {"TQDM_DELAY": "0"}  # show the bar at once (tqdm's own variable), for runs of a second
+NOW = {"TQDM_DELAY": "0", "TQDM_MININTERVAL": "0", "TQDM_MINITERS": "1"}  # tqdm's own variables: the bar at once,
+# and every update drawn (no frame skipped because the machine was fast or slow)
 
 
 def test_a_bar_is_drawn_when_stdout_and_stderr_are_terminals(short_mission):
     rc, shown, _, _ = in_pty(["mission", short_mission], env=NOW)
     assert rc == 0
     assert "mission short: " in shown and "100%|" in shown and "20/20 s simulated" in shown
-    assert "× real time" in shown
     assert "leg  heading" in shown  # the report follows the bar
+
+
+def test_the_real_time_factor_is_simulated_over_wall_time(monkeypatch):
+    """Shown once half a wall second has passed (before, the ratio is noise), on the bar's own clock."""
+    wall = iter([100.0, 100.2, 102.0])
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(wall))
+    bar = progress.SimBar("x", quiet=True)
+    bar._t0, bar._n0 = next(wall), 0.0  # the run started at wall 100.0, simulated 0
+    assert bar._text(4.0, 20.0) == "4/20 s simulated"  # 0.2 s of wall time: no factor yet
+    assert bar._text(60.0, None) == "60 s simulated, 30× real time"  # 60 s in 2 wall seconds
 
 
 def test_no_bar_when_stdout_is_not_a_terminal_and_json_stays_clean(short_mission):
@@ -92,9 +107,25 @@ def test_no_bar_with_quiet(short_mission):
     assert rc == 0 and "leg  heading" in shown and "mission short:" not in shown
 
 
-def test_no_bar_for_a_run_of_less_than_a_few_seconds(short_mission):
-    rc, shown, _, _ = in_pty(["mission", short_mission])  # DELAY_S (3 s) before any bar
-    assert rc == 0 and "leg  heading" in shown and "mission short:" not in shown
+def test_no_bar_for_a_run_shorter_than_the_delay(short_mission, terminal, monkeypatch, capsys):
+    """No bar before DELAY_S (3 s): made longer than any run here takes, the bar never shows."""
+    monkeypatch.setattr(progress, "DELAY_S", 1e6)
+    assert cli("mission", short_mission) == 0
+    out, err = capsys.readouterr()
+    assert "leg  heading" in out and err == ""
+
+
+def test_the_delay_is_given_to_tqdm_unless_its_own_variable_is_set(monkeypatch):
+    import tqdm
+
+    seen = []
+    monkeypatch.setattr(progress, "shown", lambda quiet=False, stdout=None: True)
+    monkeypatch.setattr(tqdm, "tqdm", lambda **kw: seen.append(kw.get("delay")))
+    monkeypatch.delenv("TQDM_DELAY", raising=False)
+    progress.Bar("x")
+    monkeypatch.setenv("TQDM_DELAY", "0")
+    progress.Bar("x")
+    assert seen == [progress.DELAY_S, None]  # None: tqdm reads TQDM_DELAY itself
 
 
 def test_without_tqdm_the_commands_run_without_a_bar(short_mission):
@@ -107,7 +138,7 @@ def test_without_tqdm_the_commands_run_without_a_bar(short_mission):
 
 def test_run_lockstep_prints_its_console_above_the_bar():
     rc, shown, _, _ = in_pty(["run", "--lockstep", "--duration", "30", "--params", "none", "--mission-store", "none",
-                              "--mavlink", "udpout:127.0.0.1:0"], env=NOW)
+                              "--mavlink", "udpout:127.0.0.1:9"], env=NOW)
     assert rc == 0
     assert "run: " in shown and "30/30 s simulated" in shown
     assert "   20.0s HEADING_HOLD" in shown and "auvemu: stopped at 30.0 s" in shown
@@ -117,10 +148,14 @@ def test_run_lockstep_prints_its_console_above_the_bar():
 
 @pytest.fixture
 def terminal(monkeypatch):
-    """Both streams taken for terminals, and no delay; the bar goes to the captured stderr."""
+    """Both streams taken for terminals, no delay, and every update drawn (no redraw throttle,
+    tqdm's mininterval 0 and miniters 1); the bar goes to the captured stderr."""
     monkeypatch.setattr(progress, "shown", lambda quiet=False, stdout=None: not quiet)
     monkeypatch.setattr(progress, "DELAY_S", 0.0)
+    monkeypatch.setattr(progress, "REDRAW_S", 0.0)
     monkeypatch.delenv("TQDM_DELAY", raising=False)
+    monkeypatch.setenv("TQDM_MININTERVAL", "0")
+    monkeypatch.setenv("TQDM_MINITERS", "1")
 
 
 def cli(*args) -> int:
@@ -166,11 +201,25 @@ def test_bench_tells_which_figure_before_each_and_shows_it(terminal, capsys, mon
     assert "bench: done: 100%" in err and "16/16" in err
 
 
-def test_compare_shows_each_controller(terminal, capsys, short_mission):
+def test_compare_shows_each_controller(terminal, capsys, short_mission, monkeypatch):
+    """Regression: under load tqdm skipped the `1 of 5` frame (its mininterval), and the test failed.
+    The hook's calls say which controller each run is; every one of them is drawn."""
+    descs = []
+    real = progress.SimBar.__call__
+
+    def spy(self, now_s, end_s, desc=None):
+        if desc is not None:
+            descs.append(desc)
+        return real(self, now_s, end_s, desc)
+
+    monkeypatch.setattr(progress.SimBar, "__call__", spy)
     assert cli("compare", short_mission, "--json") == 0
     out, err = capsys.readouterr()
     assert len(json.loads(out)["runs"]) == 5
-    assert "compare: smc_paper (sign), 1 of 5" in err and "compare: hosmc, 5 of 5" in err
+    expected = ["compare: smc_paper (sign), 1 of 5", "compare: smc_paper (sat), 2 of 5",
+                "compare: hosmc_paper (sign), 3 of 5", "compare: hosmc_paper (sat), 4 of 5", "compare: hosmc, 5 of 5"]
+    assert list(dict.fromkeys(descs)) == expected
+    assert all(d in err for d in expected)
     assert "100/100 s simulated" in err
 
 
