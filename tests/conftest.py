@@ -60,3 +60,31 @@ def tmp_yaml(tmp_path):
         return p
 
     return write
+
+
+# The ports a vehicle uses when not told otherwise (TCP 5760 + 10·i for a fleet, UDP 14550 for the
+# ground station), as ArduPilot SITL's. The suite runs in parallel (pytest-xdist), so a test that
+# binds one of them would collide with another test, or with a vehicle the user runs: they are
+# held for the whole session, and such a test fails at once ("address in use") instead of by chance.
+DEFAULT_TCP_PORTS = (5760, 5770, 5780)
+DEFAULT_UDP_PORTS = (14550,)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def default_ports_held():
+    import socket
+
+    held = []
+    for kind, ports in ((socket.SOCK_STREAM, DEFAULT_TCP_PORTS), (socket.SOCK_DGRAM, DEFAULT_UDP_PORTS)):
+        for port in ports:
+            s = socket.socket(socket.AF_INET, kind)
+            try:
+                s.bind(("127.0.0.1", port))
+                if kind == socket.SOCK_STREAM:
+                    s.listen(1)
+                held.append(s)
+            except OSError:  # held already: by another worker of this run, or by a vehicle running here
+                s.close()
+    yield held
+    for s in held:
+        s.close()

@@ -5,6 +5,7 @@ in effect, node IDs are unique, and refusals do not flood the link. Simulated ti
 from __future__ import annotations
 
 import contextlib
+import shutil
 import struct
 import subprocess
 import sys
@@ -332,8 +333,10 @@ def test_param_store_refuses_values_clashing_with_the_stored_ones_and_keeps_them
 def test_set_message_interval_saves_only_a_change_and_says_a_failed_save_at_most_once_a_second(tmp_path):
     """Regression: every SET_MESSAGE_INTERVAL saved (fsync) the file, changed or not, and with a
     file that cannot be written each one sent a "Parameter file not saved" STATUSTEXT."""
-    store = tmp_path / "no_such_dir" / "p.parm"  # cannot be written
+    store = tmp_path / "gone" / "p.parm"
+    store.parent.mkdir()  # a directory missing at the start is refused; one removed while it runs is not
     with stored_vehicle(store) as (emu, c):
+        shutil.rmtree(store.parent)  # now the file cannot be written
         c.mark()
         for us in (500_000, 250_000, 200_000, 125_000, 100_000):
             ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, us)

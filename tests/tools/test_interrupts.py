@@ -146,8 +146,11 @@ def test_a_campaign_stops_at_any_moment_keeping_what_finished(moment, sig, tmp_p
     out = tmp_path / "big.parquet"
     status, err = interrupt_at(("campaign", "big.yaml", "--workers", "2", "--verbose", "--out", out),
                                CAMPAIGN_MOMENTS[moment], sig, tmp_path)
-    tail = [line for line in err if not FINISHED.match(line)]
+    # the processes write -v's lines to one pipe, so a line may be cut into another: what counts is
+    # what auvemu says, and that nothing else says Traceback, Error, Warning or leaked
+    tail = [line for line in err if line.startswith("auvemu") and not FINISHED.match(line)]
     assert status == 130, err
+    assert not [line for line in err if re.search(r"Traceback|Error|Warning|leaked", line)], err
     assert len(tail) == 1, err
     m = re.fullmatch(r"auvemu campaign: interrupted; (\d+) of 200 runs are saved in (.*); the same command resumes",
                      tail[0])

@@ -22,7 +22,9 @@ HOSTILE_NUMBERS = (b"nan", b".nan", b"inf", b"-.inf", b"1e999", b"-1e999", b"0x1
                    b"-0", b"1e-400", b"true", b"null", b"[]", b"{}", b"''", b"1.5.2", b"+5", b"2e308", b"NaN", b"1,5",
                    b"1" + b"0" * 400, b"9" * 5000)
 # loading one file must never take long (alias bombs). PyYAML's scanner is quadratic in the depth of
-# flow collections, but its parser's recursion limit stops it at about a thousand levels: ~1 s.
+# flow collections, but its parser's recursion limit stops it at about a thousand levels: ~1 s. Counted
+# in this process's CPU time, which other processes on a loaded machine do not stretch (wall time
+# did: 4 kB files 'took' 7-11 s with the test suite in parallel beside other jobs).
 MAX_SECONDS_PER_FILE = 5.0
 
 
@@ -257,7 +259,7 @@ class FileHarness:
         expected = {"config": (cfgmod.ConfigError,), "mission_yaml": (cfgmod.ConfigError,),
                     "parm": (paramfile.ParamFileError,), "params": (paramfile.ParamFileError,),
                     "plan": (missionfile.MissionFileError,), "wpl": (missionfile.MissionFileError,)}[kind]
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         message = None
         try:
             if kind == "config":
@@ -281,10 +283,11 @@ class FileHarness:
         else:
             self.loaded += 1
             self._check_loaded(kind, path, result, data)
-        took = time.perf_counter() - t0
+        took = time.process_time() - t0
         if took > MAX_SECONDS_PER_FILE:
             self._save(kind, "slow", data)
-            self.findings.violation(f"a {kind} file of {len(data)} bytes took {took:.1f} s to load or refuse")
+            self.findings.violation(f"a {kind} file of {len(data)} bytes took {took:.1f} s of CPU time to load or "
+                                    "refuse")
         return message
 
     def _save(self, kind: str, what: str, data: bytes) -> None:
