@@ -406,15 +406,21 @@ class Firmware:
             if back is not None and self.mode == ModeId.FAILSAFE:
                 self._enter_mode(back, est, now_s)
 
-    SCHEDULE_STEP = 0.03  # retune when the speed has moved by 3 % of DM_SPEED
+    SCHEDULE_STEP = 0.03  # retune when the speed has moved by 3 % of DM_SPEED, onto a grid of that step
 
     def _schedule(self, est: Estimate) -> None:
-        """Speed scheduling: keep the design model at the measured speed (DM_SCHEDULE)."""
+        """Speed scheduling: keep the design model at the measured speed (DM_SCHEDULE), on a grid
+        of SCHEDULE_STEP about DM_SPEED. On the grid, a speed met before gives the same design
+        model, whose filter design is cached: the measured speed itself made a new model at every
+        retune, each a new entry of the design cache (3.5 kB each, up to its 128), which a soak
+        saw as steady memory growth for hours, and a new Riccati solution every time."""
         p = self.params
         ratio = 1.0
         if p["DM_SCHEDULE"]:
             ratio = max(0.3, min(1.7, math.hypot(est.u, est.v) / p["DM_SPEED"]))
         if abs(ratio - self.speed_ratio) >= self.SCHEDULE_STEP or (ratio == 1.0 and self.speed_ratio != 1.0):
+            step = self.SCHEDULE_STEP
+            ratio = max(0.3, min(1.7, round(1.0 + round((ratio - 1.0) / step) * step, 9)))
             self.speed_ratio = ratio
             self.controller.retune(p, ratio)
             self.estimator.retune(design_model_from(p, ratio), p)

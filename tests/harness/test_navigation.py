@@ -156,6 +156,36 @@ def test_speed_scheduling_retunes_the_filter():
     assert fw.estimator.model.a22 == pytest.approx(-0.569 * fw.speed_ratio, rel=1e-9)
 
 
+def test_speed_scheduling_lands_on_its_grid_so_a_speed_met_again_reuses_its_design():
+    """The design model is scheduled on a grid of SCHEDULE_STEP about DM_SPEED: a speed met again
+    gives the same model and the cached filter design. With the measured speed itself every retune
+    was a new model, a new design cache entry and a new Riccati solution (a soak's memory grew for
+    hours, until the cache's 128 entries were full)."""
+    from autopilot.estimator import filter_design
+    from autopilot.firmware import Firmware
+    from bridge.harness.runner import run_mission
+
+    seen = []
+    real = Firmware._schedule
+
+    def spy(self, est):
+        real(self, est)
+        seen.append(self.speed_ratio)
+
+    filter_design.cache_clear()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Firmware, "_schedule", spy)
+        run_mission(config.load(mission=ROOT / "config" / "missions" / "heading_steps.yaml"))
+    ratios = set(seen)
+    step = Firmware.SCHEDULE_STEP
+    assert len(ratios) > 2  # the mission's speeds moved the model
+    assert all(r in (0.3, 1.7) or abs((r - 1.0) / step - round((r - 1.0) / step)) < 1e-6 for r in ratios), ratios
+    # one design per grid point the run visited, however often it went back to one, and the two the
+    # start-up's checks make (measured: 12 grid points, 14 designs, 6 reused)
+    info = filter_design.cache_info()
+    assert info.currsize == len(ratios) + 2 and info.hits > 0
+
+
 def test_paramfile_round_trip_keeps_the_filter_figures(tmp_path):
     f = tmp_path / "x.parm"
     f.write_text(paramfile.render({"EST_HDG_NOISE": 0.45, "EST_TYPE": 1}))
