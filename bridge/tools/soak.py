@@ -4,8 +4,12 @@ A mission loops (when it completes, the client sets its current item back to 0 o
 and a pymavlink client on loopback polls parameters (one PARAM_REQUEST_READ a second, a full
 PARAM_REQUEST_LIST every ten minutes) and reads all telemetry. Measured:
 
-* resident memory (VmRSS) every simulated ten minutes; its growth after the warm-up (the first
-  tenth of the run, at least ten minutes), which must stay within `--max-rss-growth-mb` (5 MB);
+* resident memory (VmRSS) every simulated minute; its growth after the warm-up (the first
+  tenth of the run, at least ten minutes), which must stay within `--max-rss-growth-mb` (5 MB),
+  and its slope over the run's second half (least squares, MB per simulated hour), which must
+  stay within `--max-rss-slope-mb-h` (0.1 MB/h: a steady 0.17 MB/h, 4 MB a day, passed the
+  total of a 4-hour soak and would not have passed this). Each sample follows a full garbage
+  collection: what grows is what the process keeps, not garbage waiting for the collector;
 * time: the firmware's count of control periods against the scheduler's ticks; every
   `time_boot_ms` the client receives against the simulated time it reads it at (it may lag by
   the client's polling period, never run ahead or go back); SYSTEM_TIME's date against its
@@ -27,7 +31,8 @@ from autopilot.scheduler import Task, rate_at_most
 from bridge.files.shipped import shipped
 
 MISSION = shipped("missions", "box_loop.yaml")
-SAMPLE_S = 600.0
+SAMPLE_S = 600.0  # the samples the JSON lists
+SLOPE_SAMPLE_S = 60.0  # the samples the slope is fitted to
 MIN_HOURS = 0.5  # the ten-minute warm-up and two memory samples after it
 POLL_HZ = 10
 
@@ -119,7 +124,29 @@ class SoakClient:
             self.conn.mav.command_long_send(*self.target, M.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 0, 1, 0, 0, 0, 0, 0)
 
 
-def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: float = 5.0, progress=None) -> dict:
+def live_rss_mb() -> float:
+    """Resident memory after a full garbage collection: what the process holds, not the cyclic
+    garbage that waits for the collector's next full pass (which, in a long lockstep run, comes
+    only once a quarter more objects have been promoted, and made RSS rise for hours, then fall)."""
+    import gc
+
+    gc.collect()
+    return rss_mb()
+
+
+def rss_slope(samples: list[tuple[float, float]], from_s: float) -> float | None:
+    """The least-squares slope of (simulated s, MB) samples from `from_s` on, in MB per hour; None
+    with fewer than three."""
+    import numpy as np
+
+    t, mb = zip(*[(ts, m) for ts, m in samples if ts >= from_s - 1e-6]) if samples else ((), ())
+    if len(t) < 3:
+        return None
+    return float(np.polyfit(np.asarray(t) / 3600.0, np.asarray(mb), 1)[0])
+
+
+def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: float = 5.0, progress=None,
+        max_slope_mb_h: float = 0.1) -> dict:
     """The soak; `progress(now_s, end_s)`, if given, hears how far it has got (a progress bar)."""
     from pymavlink import mavutil
 
@@ -136,7 +163,7 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
         sched = emu.sim.scheduler
         poll_hz = rate_at_most(emu.sim.rate_hz, POLL_HZ)
         emu.add_task(Task("soak_client", poll_hz, client.poll))
-        emu.add_task(Task("soak_sample", 1.0 / SAMPLE_S, lambda now: samples.append((now, rss_mb()))))
+        emu.add_task(Task("soak_sample", 1.0 / SLOPE_SAMPLE_S, lambda now: samples.append((now, live_rss_mb()))))
         emu.run(duration_s, progress=progress)
         end_s, ticks, wall_s = emu.now_s, sched.tick, sched.wall_time_s  # the scheduler's stopwatch
         control_ticks = emu.firmware.status.ticks  # the firmware's own count of control periods
@@ -146,6 +173,9 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
         conn.close()
     after = [mb for t, mb in samples if t >= warmup_s - 1e-6]
     growth = (max(after) - after[0]) if after else 0.0
+    slope_from_s = max(warmup_s, duration_s / 2)
+    slope = rss_slope(samples, slope_from_s)
+    listed = [(t, mb) for t, mb in samples if abs(t / SAMPLE_S - round(t / SAMPLE_S)) < 1e-6]
     spread_us = client.unix_minus_boot_us[1] - client.unix_minus_boot_us[0]
     lag_limit_ms = int(1000 / poll_hz + 1000 / fw.rate_hz)
     result = {
@@ -159,7 +189,10 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
             "max_after_warmup": round(max(after), 2) if after else None,
             "growth": round(growth, 2),
             "limit_growth": max_growth_mb,
-            "samples": [[round(t / 3600, 3), round(mb, 2)] for t, mb in samples],
+            "slope_mb_per_h": None if slope is None else round(slope, 4),
+            "slope_from_h": round(slope_from_s / 3600, 3),
+            "limit_slope_mb_per_h": max_slope_mb_h,
+            "samples": [[round(t / 3600, 3), round(mb, 2)] for t, mb in listed],
         },
         "time": {
             "control_ticks_minus_scheduler_ticks": control_ticks - ticks,
@@ -179,7 +212,10 @@ def run(hours: float, seed: int = 1, mission: Path = MISSION, max_growth_mb: flo
     failures = []
     if growth > max_growth_mb:
         failures.append(f"RSS grew {growth:.2f} MB after warm-up (limit {max_growth_mb:g} MB)")
-    if len(after) < 2:
+    if slope is not None and slope > max_slope_mb_h:
+        failures.append(f"RSS grew {slope:.3f} MB per simulated hour over the second half "
+                        f"(from {slope_from_s / 3600:g} h; limit {max_slope_mb_h:g} MB/h)")
+    if len(after) < 2 or slope is None:
         failures.append(f"too short to measure memory: {len(after)} samples after the warm-up")
     if control_ticks != ticks:
         failures.append(f"the control task ran {control_ticks} times in {ticks} ticks")

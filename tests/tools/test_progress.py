@@ -229,7 +229,7 @@ def test_soak_shows_hours_real_time_and_memory(terminal, capsys, monkeypatch):
 
     seen = {}
 
-    def fake_run(hours, seed, mission, max_growth_mb, progress=None):
+    def fake_run(hours, seed, mission, max_growth_mb, progress=None, max_slope_mb_h=None):
         seen["progress"] = progress
         for t in range(0, 1801, 60):
             progress(float(t), 1800.0)
@@ -242,7 +242,7 @@ def test_soak_shows_hours_real_time_and_memory(terminal, capsys, monkeypatch):
     assert "soak: 100%" in err and "0.50/0.5 h simulated" in err and "RSS " in err and " MB" in err
     assert seen["progress"] is not None
 
-    def quiet_run(hours, seed, mission, max_growth_mb, progress=None):
+    def quiet_run(hours, seed, mission, max_growth_mb, progress=None, max_slope_mb_h=None):
         seen["progress"] = progress
         return {"ok": True, "failures": []}
 
