@@ -19,7 +19,7 @@ numbered directories, which ground stations download as logs (bridge/files/runs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -50,6 +50,14 @@ class Prepared:
     store: ParamStore
     mission_store: Any  # bridge.files.mission.MissionStore
     overruled: Mapping[str, float | int] = None  # stored values not used: the run's files or overrides set them
+    locks: list = field(default_factory=list)  # of the kept files (bridge/files/lock.py), until the vehicle closes
+
+    def release(self) -> None:
+        """The kept files' locks, released (the vehicle has closed, or did not start)."""
+        for lock in self.locks:
+            lock.release()
+        self.locks = []
+
 
     @property
     def sysid(self) -> int:
@@ -64,24 +72,72 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
             mission_file: str | Path | None = None, require_mission_items: bool = False,
             mission_label: object = None, fixed: Mapping[str, float | int] | None = None,
             warn: Callable[[str], None] | None = None,
-            fixed_by: str | Mapping[str, str] = "the fleet gives this vehicle") -> Prepared:
+            fixed_by: str | Mapping[str, str] = "the fleet gives this vehicle", lock: bool = True) -> Prepared:
     """Read and check what a vehicle starts with: the mission store (loaded when no mission is
     given), the stored parameters (checked with the configuration). Raises MissionFileError or
     ParamFileError, one line naming the file. `fixed`: parameters the stored file may not change
     (a fleet's system IDs; a mission file's or the command line's explicit autopilot values); a
     stored value that differs is left out (Prepared.overruled), with a warning saying who sets it
-    (`fixed_by`, or its entry for the parameter)."""
-    from dataclasses import replace
+    (`fixed_by`, or its entry for the parameter). The kept files are locked for this process
+    until `Prepared.release` (the vehicle's close); `lock=False` when the process holds them
+    already (a reboot)."""
+    from bridge.files.mission import MissionFileError, MissionStore, check_store_suffix
 
-    from bridge.files.mission import MissionFileError, MissionStore
-    from bridge.files.params import ParamFileError, warn_stderr
-
-    warn = warn or warn_stderr
     if require_mission_items and not cfg.mission.items:
         raise MissionFileError(f"{mission_label}: items: the mission has no items; expected at least one heading, "
                                "waypoint, speed or hold item (without --mission the vehicle waits for one from "
                                "a ground station)")
-    mission_store = MissionStore(mission_file, (cfg.home_lat_deg, cfg.home_lon_deg))
+    if mission_file is not None:
+        check_store_suffix(mission_file)
+    locks = _lock_kept_files(params_file, mission_file) if lock else []
+    try:
+        return _prepared(cfg, mission_given, params_file, MissionStore(mission_file, (cfg.home_lat_deg, cfg.home_lon_deg)),
+                         fixed, fixed_by, warn, locks)
+    except BaseException:
+        for lock in locks:
+            lock.release()
+        raise
+
+
+# what a second process keeping the same file would lose, and how `auvemu run` gives it others
+KEPT = {"params": ("its parameters", "--params FILE, or none"),
+        "mission": ("the missions uploaded to it", "--mission-store FILE, or none")}
+
+
+def _lock_kept_files(params_file, mission_file) -> list:
+    """The locks of the files a vehicle keeps (bridge/files/lock.py): its parameters (with the seed
+    beside them) and its mission store. Another process holding one refuses the start, naming its
+    PID (ParamFileError, MissionFileError); so does a directory where they cannot be written, before
+    the banner says values "will be kept there"."""
+    from bridge.files.lock import FileLock, LockError, lock_path
+    from bridge.files.mission import MissionFileError
+    from bridge.files.params import ParamFileError
+
+    locks = []
+    try:
+        for path, kind, error in ((params_file, "params", ParamFileError), (mission_file, "mission", MissionFileError)):
+            if path is None:
+                continue
+            what, other = KEPT[kind]
+            lock = FileLock(lock_path(path), str(path), holder="another auvemu vehicle",
+                            hint=f"it keeps {what} there; give this one another file ({other}), or stop that one")
+            try:
+                locks.append(lock.acquire())
+            except LockError as e:
+                raise error(str(e)) from None
+    except BaseException:
+        for lock in locks:
+            lock.release()
+        raise
+    return locks
+
+
+def _prepared(cfg, mission_given, params_file, mission_store, fixed, fixed_by, warn, locks) -> Prepared:
+    from dataclasses import replace
+
+    from bridge.files.params import ParamFileError, warn_stderr
+
+    warn = warn or warn_stderr
     if not mission_given and not cfg.mission.items:  # the store loads when no mission is given
         stored_mission = mission_store.load()  # MissionFileError: one line naming the file
         if stored_mission is not None:
@@ -95,6 +151,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
             else:
                 cfg = replace(cfg, mission=stored_mission, items_source=str(mission_store.path))
     store = ParamStore(params_file)
+    store.check_seed()  # ParamFileError: a seed file that is not one (the hardware UID would change)
     stored = store.load()  # ParamFileError: a one-line message naming the file and line
     from autopilot.params import BY_NAME
 
@@ -112,7 +169,7 @@ def prepare(cfg: config.SimConfig, *, mission_given: bool, params_file: str | Pa
         if why:  # each stored value is valid, but not with this configuration
             raise ParamFileError(f"{store.path}: the stored parameters do not work with the configuration: "
                                  f"{why}; change or remove the file")
-    return Prepared(cfg, run_cfg, store, mission_store, overruled)
+    return Prepared(cfg, run_cfg, store, mission_store, overruled, locks)
 
 
 def open_links(urls, sysid: int, compid: int, where: str | None = None) -> list:
@@ -154,29 +211,40 @@ class Emulator:
         can_log: str | Path | None = None,
         mission_file: str | Path | None = None,
         require_mission_items: bool = False,
+        fixed: Mapping[str, float | int] | None = None,
+        fixed_by: str = "the fleet",
     ) -> None:
         """Everything that can refuse (configuration, stored files, MAVLink endpoints) is checked
-        before a log file is opened: a refused start leaves what the user saved as it was."""
+        before a log file is opened: a refused start leaves what the user saved as it was.
+        `fixed`: parameters the stored file may not change (`auvemu run --sysid N`), `fixed_by`
+        what fixes them, for the warning."""
         # what a reboot reads again (`reboot`): the configuration and the files it keeps
         self._sources = dict(config_file=config_file, mission=mission, overrides=overrides, params_file=params_file,
-                             mission_file=mission_file)
+                             mission_file=mission_file, fixed=dict(fixed or {}), fixed_by=fixed_by)
         prep = self._prepare(require_mission_items)
-        (bus or prep.run_cfg.bus).check_in_process()  # before the links and the logs, as every refusal
-        links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
-        clock = LockstepClock() if speedup is None else WallClock(speedup)
-        self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
-                    keep_log=keep_log, can_log=can_log, start_mission=start_mission)
+        try:
+            (bus or prep.run_cfg.bus).check_in_process()  # before the links and the logs, as every refusal
+            links = open_links(mavlink, prep.sysid, prep.compid)  # before the logs: a port in use truncates nothing
+            clock = LockstepClock() if speedup is None else WallClock(speedup)
+            self._start(prep, links, clock=clock, log_dir=log_dir, bus=bus, signing_passphrase=signing_passphrase,
+                        keep_log=keep_log, can_log=can_log, start_mission=start_mission)
+        except BaseException:
+            prep.release()
+            raise
 
-    def _prepare(self, require_mission_items: bool = False) -> Prepared:
+    def _prepare(self, require_mission_items: bool = False, lock: bool = True) -> Prepared:
         src = self._sources
         mission, overrides = src["mission"], src["overrides"]
         cfg = config.load(config=src["config_file"], mission=mission, overrides=overrides)
         # what the mission file and the command line say explicitly wins over the stored file
         by = {n: f"{mission}: autopilot: sets" for n in (config.load_mission_layer(mission).params if mission else {})}
         by.update({n: "the command line sets" for n in config.override_params(overrides)})
+        fixed = {n: cfg.params[n] for n in by}
+        for name, value in src["fixed"].items():  # an option of its own (--sysid): it says so
+            by[name], fixed[name] = f"{src['fixed_by']} gives this vehicle", value
         return prepare(cfg, mission_given=mission is not None, params_file=src["params_file"],
                        mission_file=src["mission_file"], require_mission_items=require_mission_items,
-                       mission_label=mission, fixed={n: cfg.params[n] for n in by}, fixed_by=by)
+                       mission_label=mission, fixed=fixed, fixed_by=by, lock=lock)
 
     @classmethod
     def from_prepared(cls, prep: Prepared, links: list, *, clock, log_dir=None, bus: BusSpec | None = None,
@@ -200,6 +268,7 @@ class Emulator:
         self.store = prep.store
         self.overruled = dict(prep.overruled or {})
         self.mission_store = prep.mission_store
+        self._prepared = prep  # its locks, released at close
         try:
             self._open(prep.run_cfg, links, clock, log_dir, bus, signing_passphrase, keep_log, can_log,
                        start_mission, boot_unix_s)
@@ -358,7 +427,12 @@ class Emulator:
         return self.vehicle.links[0].address
 
     def addresses(self) -> list[str]:
+        """A client's connection string for each endpoint (tcp:HOST:PORT for a tcpin:, udpout: for a udpin:)."""
         return [link.address for link in self.vehicle.links]
+
+    def endpoints(self) -> list[str]:
+        """Each endpoint as `--mavlink` names it, with its real port (`auvemu run`'s banner)."""
+        return [link.endpoint for link in self.vehicle.links]
 
     def _own_clock(self) -> None:
         if self.fleet is not None:
@@ -437,7 +511,7 @@ class Emulator:
         if self.store.error is not None:  # what the vehicle could not save yet: a last try
             self.store.save()
         try:
-            self._reboot_prep = self._prepare()
+            self._reboot_prep = self._prepare(lock=False)  # this process holds the kept files' locks
         except (ParamFileError, MissionFileError, config.ConfigError) as e:
             return f"cannot reboot: {e}"
         self.sim.scheduler.request_stop()
@@ -458,7 +532,9 @@ class Emulator:
         and its MAVLink services new and silent for BOOT_TIME_S; what is kept is the world: the
         vehicle's state in the water, the links with their clients, the signing key, the console's
         messages. Simulated time starts at 0 again (time since boot)."""
-        prep = prep or self._prepare()
+        prep = prep or self._prepare(lock=False)
+        prep.locks, self._prepared.locks = self._prepared.locks, []  # the same files, still this process's
+        self._prepared = prep
         old_sim, old_vehicle = self.sim, self.vehicle
         links = old_vehicle.links
         for link in links:
@@ -504,6 +580,7 @@ class Emulator:
             self.csv.close()
         if self.store.error is not None:  # a retry of a save that failed (a reset's empty file too)
             self.store.save()
+        self._prepared.release()
 
     def __enter__(self) -> "Emulator":
         return self
