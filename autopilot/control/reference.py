@@ -49,6 +49,7 @@ from autopilot.geo import turn_angle, wrap_pi
 STEP_SAMPLES = 24  # a step's quintic is checked against the limits at this many points
 MIN_PLAN_S = 2.0  # no plan made again after saturation is shorter than this
 GOVERNED_STOP = 0.5  # a governed stop decelerates at this share of HSM_REF_ACC
+GOVERNED_LEAD_S = 1.0  # a governed turn's rate cap: the vehicle's rate this long on at its acceleration
 GOVERNED_MIN_RATE = math.radians(0.5)  # a governed turn's rate cap is never below this
 
 
@@ -185,7 +186,7 @@ class HeadingReference:
         distance = target - p0
         s = 1.0 if distance > 0.0 else -1.0 if distance < 0.0 else (1.0 if v0 >= 0.0 else -1.0)
         dist, u0, b0 = abs(distance), v0 * s, a0 * s
-        R, A = self._limits(u0)
+        R, A = self._limits(u0, b0)
         self._target = target
         self._t = 0.0
         # 1. a step: a fresh setpoint's takes HSM_REF_TIME; one planned again after saturation keeps
@@ -220,7 +221,7 @@ class HeadingReference:
     def _turn_plan(self, dist: float, u0: float, b0: float) -> tuple[float, float, float, float, float]:
         """(U, the change of rate's duration and distance, the cruise's distance, the stop's
         duration) of a turn over `dist` from the rate u0 and acceleration b0 towards it."""
-        R, A = self._limits(u0)
+        R, A = self._limits(u0, b0)
         D = self._stop_accel()
         # the largest U with room to stop: 0.75 (U² − u0²)/A + 0.75 U²/D = dist
         U = max(min(math.sqrt((dist / 0.75 + u0 * u0 / A) / (1.0 / A + 1.0 / D)), R), 1e-9)
@@ -229,12 +230,14 @@ class HeadingReference:
         td = 1.5 * U / D
         return U, ta, da, max(0.0, dist - da - U * td / 2.0), td
 
-    def _limits(self, u0: float) -> tuple[float, float]:
+    def _limits(self, u0: float, b0: float = 0.0) -> tuple[float, float]:
         """The rate and acceleration a plan may ask: a governed one (planned again from the vehicle's
-        state because it could not follow) turns no faster than the vehicle does now."""
+        state because it could not follow) turns no faster than the vehicle will a moment on, at
+        the acceleration it has now (GOVERNED_LEAD_S): not slower, which would ask the rudder to
+        come off its limit at once, only to need it again."""
         R = self.r_max
         if self._governed:
-            R = min(R, max(abs(u0), GOVERNED_MIN_RATE))
+            R = min(R, max(abs(u0) + GOVERNED_LEAD_S * max(0.0, b0), GOVERNED_MIN_RATE))
         return R, self.a_max
 
     def _stop_accel(self) -> float:

@@ -52,7 +52,7 @@ FORMS = ("expected 'METRIC OP NUMBER' or 'AGG(METRIC) OP NUMBER' with OP one of 
 # a metric's unit from its name's suffix: a difference needs one unit on both sides
 _UNITS = (("_pct", "%"), ("_dps", "°/s"), ("_deg", "°"), ("_s", "s"), ("_m", "m"), ("_share", ""),
           ("_3sigma", ""))
-_UNITLESS = ("reached",)
+_UNITLESS = ("reached", "estimate_nis_heading", "estimate_nis_yaw_rate", "estimate_nis_velocity")
 
 
 def unit_of(metric: str) -> str | None:

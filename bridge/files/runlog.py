@@ -1,7 +1,9 @@
 """The full-rate run log (`run.csv`, `auvemu mission --log`): one row per control tick, the
 columns of LOG_COLUMNS, floats in repr form so that the same mission and seed give a
 byte-identical file. `item` is the number of the mission item being run (from 1, as every report
-numbers items), 0 when no mission runs (not in AUTO, or disarmed)."""
+numbers items), 0 when no mission runs (not in AUTO, or disarmed). nis_*: the navigation
+filter's normalised innovation squared per sensor at the tick (the innovation squared over its
+predicted variance: 1 on average for a consistent filter), NaN without one."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ LOG_COLUMNS = (
     "t_s", "heading_deg", "setpoint_deg", "heading_ref_deg", "sway_mps", "yaw_rate_dps", "surge_mps",
     "rudder_cmd_deg", "rudder_deg", "s", "s_c", "north_m", "east_m", "prop_radps", "mode", "armed", "item",
     "est_heading_deg", "est_yaw_rate_dps", "est_gyro_bias_dps",
+    "nis_heading", "nis_yaw_rate", "nis_velocity",
 )
 
 

@@ -55,7 +55,13 @@ LEG_KEYS = (
     "steady_state_error_deg", "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
     "estimate_yaw_rate_error_rms_dps", "estimate_yaw_rate_within_3sigma",
+    "estimate_nis_heading", "estimate_nis_yaw_rate", "estimate_nis_velocity",
 )
+# the navigation filter's consistency over a leg: the mean of each sensor's normalised innovation
+# squared (nis_* in the run log); 1 for a filter whose innovations are within their predicted
+# covariance, well above 1 for one that trusts its model over that sensor
+NIS_KEYS = (("estimate_nis_heading", "nis_heading"), ("estimate_nis_yaw_rate", "nis_yaw_rate"),
+            ("estimate_nis_velocity", "nis_velocity"))
 
 
 # the settling times (None: never settled, infinite in a campaign's rows)
@@ -129,6 +135,7 @@ def leg_metrics(
     yaw_rate_noise_dps: float | None = None,
     direction: int = 0,
     until_settled: bool = False,
+    nis: dict | None = None,
 ) -> dict:
     """Metrics of one heading leg; t, heading, rudder (commanded), servo (its position), the
     estimated heading and the estimated and true yaw rates are the leg's samples, the heading on a
@@ -136,7 +143,8 @@ def leg_metrics(
     noise (1σ). The step is the turn the leg asked for from the heading it began at: the shorter way
     (direction 0), or clockwise (1) or counter-clockwise (−1) however far that is (350° clockwise from
     0° is a +350° step, not −10°); e is the heading's error from that target.
-    until_settled: the leg ended when it settled (no steady window: see steady_window)."""
+    until_settled: the leg ended when it settled (no steady window: see steady_window). nis: the
+    leg's nis_* columns of the run log (NIS_KEYS), averaged over the ticks that have one."""
     step = float(turn_angle(float(heading_deg[0]), float(setpoint_deg), direction, 360.0))
     e = np.asarray(heading_deg) - (float(heading_deg[0]) + step)
     start_rudder = rudder_deg[0] if rudder_before_deg is None else rudder_before_deg
@@ -161,7 +169,12 @@ def leg_metrics(
         "estimate_heading_error_rms_deg": None,
         "estimate_yaw_rate_error_rms_dps": None,
         "estimate_yaw_rate_within_3sigma": None,
+        **{key: None for key, _ in NIS_KEYS},
     }
+    for key, column in NIS_KEYS:
+        values = None if nis is None else nis.get(column)
+        if values is not None and np.any(np.isfinite(values)):
+            out[key] = float(np.nanmean(values))
     if servo_deg is not None and len(servo_deg):
         start_servo = servo_deg[0] if servo_before_deg is None else servo_before_deg
         rate = np.diff(np.concatenate(([start_servo], servo_deg))) * rate_hz
@@ -215,6 +228,7 @@ def mission_legs(cols: dict, rate_hz: float, items, yaw_rate_noise_dps: float | 
             servo_before_deg=cols["rudder_deg"][idx[0] - 1] if idx[0] > 0 else None,
             est_yaw_rate_dps=cols["est_yaw_rate_dps"][idx], yaw_rate_dps=cols["yaw_rate_dps"][idx],
             yaw_rate_noise_dps=yaw_rate_noise_dps, direction=leg.direction, until_settled=leg.hold_s is None,
+            nis={column: cols[column][idx] for _, column in NIS_KEYS if column in cols},
         )
         m["item"] = item_number(i)
         m["hold_s"] = leg.hold_s

@@ -378,7 +378,7 @@ class Simulation:
             math.degrees(s.r), s.u, math.degrees(st.rudder_cmd_rad), math.degrees(s.rudder), st.s, st.s_c,
             s.north_m, s.east_m, s.prop, int(st.mode), int(st.armed),
             item_number(st.mission_index) if st.mode == ModeId.AUTO and st.armed else 0,
-            *_estimate_columns(st.est),
+            *_estimate_columns(st.est), *_nis_columns(getattr(fw.estimator, "innovations", None)),
         ))
 
     def _setpoint_as_asked(self, psi: float, sp: float | None, direction: int) -> float:
@@ -449,6 +449,14 @@ def _estimate_columns(est) -> tuple[float, float, float]:
     if est is None or not est.valid:
         return math.nan, math.nan, math.nan
     return math.degrees(est.psi), math.degrees(est.r), math.degrees(est.gyro_bias)
+
+
+def _nis_columns(innovations) -> tuple[float, float, float]:
+    """nis_heading, nis_yaw_rate, nis_velocity: the filter's innovations at this tick (NaN where
+    none: the blend estimator, a tick without a solution)."""
+    if innovations is None:
+        return math.nan, math.nan, math.nan
+    return tuple(math.nan if x is None else x for x in innovations)
 
 
 def _wrap(a: float) -> float:

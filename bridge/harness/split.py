@@ -138,7 +138,8 @@ class PlantProcess(_Process):
         nan = math.nan
         self.recorder.append((
             now_s, math.degrees(s.psi), nan, nan, s.v, math.degrees(s.r), s.u, math.degrees(b.servo.command_rad),
-            math.degrees(s.rudder), nan, nan, s.north_m, s.east_m, s.prop, -1, int(armed), -1, nan, nan, nan,
+            math.degrees(s.rudder), nan, nan, s.north_m, s.east_m, s.prop, -1, int(armed), -1, nan, nan, nan, nan, nan,
+            nan,
         ))
 
     def _start(self) -> None:
