@@ -471,18 +471,9 @@ class Firmware:
             self._schedule(est)
 
         if self.autostart and est.valid and self.health.all_ok:
-            # under way at once, holding the heading it has, and the mission once the navigation
-            # filter has aligned (NAV_ALIGN_MAX at most): a turn begun on a filter that does not yet
-            # know its gyro's bias is flown on a heading up to its compass's noise off
-            if not self.armed:
-                self.arm(now_s)
-            aligned = getattr(self.estimator, "aligned", True)
-            if self.armed and (aligned or now_s >= self.params["NAV_ALIGN_MAX"]):
-                self.autostart = False
-                if not aligned:
-                    self.event(now_s, "warning", f"Navigation filter not aligned after {now_s:.0f} s; mission started")
-                if self.set_mode(ModeId.AUTO, now_s) is not None:
-                    self.event(now_s, "warning", "Mission start refused: no mission loaded")
+            self.autostart = False
+            if self.arm(now_s) is None and self.set_mode(ModeId.AUTO, now_s) is not None:
+                self.event(now_s, "warning", "Mission start refused: no mission loaded")
         if self._pending_mode is not None and est.valid:
             if self.gcs_failsafe:
                 self._mode_before_failsafe = self._pending_mode  # taken when the failsafe clears

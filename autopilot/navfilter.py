@@ -39,13 +39,10 @@ one stays beyond NAV_NIS_MAX, with one event naming the sensor; a non-finite or 
 covariance or state resets it too. The next solution starts it again: it never hands the
 controllers a NaN.
 
-**Start and alignment.** One solution tells each state to within its sensor's noise, and the
-gyro's turn-on bias only to within the sensor's figure (EST_GBIAS_INIT): the filter starts from
-that covariance, not from the steady state of a filter that has been running. It is `aligned`
-once its heading's and yaw rate's σ are within ALIGNED (2×) of their steady values (about 7 s with
-the NPS AUV II's sensors, while the compass tells it the bias); a mission started at boot holds
-its heading until then (the firmware, NAV_ALIGN_MAX), so that no turn is flown on a heading the
-filter cannot yet tell to better than its compass.
+**Start.** One solution tells each state to within its sensor's noise, and the gyro's turn-on
+bias only to within the sensor's figure (EST_GBIAS_INIT): the filter starts from that covariance,
+not from the steady state of a filter that has been running, and runs the full recursion until it
+gets there (a minute or so, while the compass tells it the bias).
 
 **Arithmetic.** Discretised exactly for the loop period (zero-order hold, Van Loan's integral:
 `autopilot.kalman`). While a solution arrives every tick, nothing manoeuvres and the covariance
@@ -80,7 +77,6 @@ if TYPE_CHECKING:
 
 TAU = 2.0 * math.pi
 _PI = math.pi
-ALIGNED = 2.0  # `aligned`: the heading's and yaw rate's σ within this factor of their steady values
 STEADY_TOL = 1e-6  # the covariance is back at its steady state within this, relative
 # diverging: the heading's standard deviation beyond 90°, or the yaw rate's beyond 60°/s
 DIVERGED_PSI_VAR = (math.pi / 2) ** 2
@@ -231,18 +227,6 @@ class KalmanEstimator(_Nav):
     @property
     def steady(self) -> bool:
         return self._P is None
-
-    @property
-    def aligned(self) -> bool:
-        """Whether the filter has learned what its first solution could not tell it: its heading
-        and yaw-rate uncertainty within ALIGNED of their steady values (the gyro's turn-on bias,
-        EST_GBIAS_INIT, is what takes the time: about 8 s with the NPS AUV II's sensors)."""
-        if self._x is None:
-            return False
-        if self._P is None:
-            return True
-        P, S = self._P, self.P_post
-        return P[2, 2] <= ALIGNED ** 2 * S[2, 2] and P[1, 1] <= ALIGNED ** 2 * S[1, 1]
 
     def poison(self) -> None:
         """Fault injection (tests): make the covariance non-finite, as a numerical failure would."""

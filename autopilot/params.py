@@ -247,8 +247,6 @@ PARAMS: tuple[ParamDef, ...] = (
        "the navigation filter is no longer consistent, and is reset, when a sensor's normalised innovation "
        "squared (1 on average for a consistent filter) averages beyond this ..."),
     _p("NAV_NIS_WINDOW", 10.0, "s", 1, 600, "failsafe.nav_nis_window_s", "... over this long"),
-    _p("NAV_ALIGN_MAX", 30.0, "s", 0, 600, "estimator.align_max_s",
-       "a mission started at boot waits, holding its heading, at most this long for the navigation filter to align"),
     _p("RUD_STUCK_DEG", 5.0, "deg", 1, 45, "failsafe.rudder_stuck_deg",
        "the servo reports a position this far from the command, and does not move ..."),
     _p("RUD_STUCK_S", 1.0, "s", 0.1, 60, "failsafe.rudder_stuck_s", "... for this long: stuck"),

@@ -11,7 +11,8 @@ import sys
 
 import pytest
 
-from autopilot.estimator import BlendEstimator, KalmanEstimator
+from autopilot.estimator import BlendEstimator
+from autopilot.navfilter import KalmanEstimator
 from autopilot.modes import ModeId
 from bridge.api import Emulator
 from bridge.files import config
@@ -161,7 +162,7 @@ def test_speed_scheduling_lands_on_its_grid_so_a_speed_met_again_reuses_its_desi
     gives the same model and the cached filter design. With the measured speed itself every retune
     was a new model, a new design cache entry and a new Riccati solution (a soak's memory grew for
     hours, until the cache's 128 entries were full)."""
-    from autopilot.estimator import filter_design
+    from autopilot.navfilter import filter_design
     from autopilot.firmware import Firmware
     from bridge.harness.runner import run_mission
 
