@@ -36,6 +36,23 @@ def _exit_now(signum, frame):
     _flush_and_exit(EXIT_INTERRUPTED)
 
 
+_default_unraisable = sys.unraisablehook
+
+
+def _unraisable(unraisable) -> None:
+    """A Ctrl-C that lands while Python runs a finalizer (a __del__, a weakref's callback: the
+    imports make them) is not raised but printed as `Exception ignored in ...`, and the command
+    would go on as if never interrupted. It is sent again, from a thread, to be raised outside
+    (should that land in a finalizer too, it comes back here, and is sent again)."""
+    if unraisable.exc_type is not None and issubclass(unraisable.exc_type, KeyboardInterrupt):
+        import _thread  # (a signal sent from here would be raised, and ignored, within this hook; a
+        # threading.Thread's start() waits for the thread, and would be that)
+
+        _thread.start_new_thread(os.kill, (os.getpid(), signal.SIGINT))
+        return
+    _default_unraisable(unraisable)
+
+
 def was_interrupted(e: BaseException) -> bool:
     """Whether `e` is, or was caused by, a Ctrl-C: Python turns an exception raised while a class is
     made (a dataclass field's __set_name__) into a RuntimeError whose cause it is."""
@@ -54,6 +71,7 @@ def command(argv: list[str] | None = None) -> int:
     a Ctrl-C has ended code run by `exec` of a string (as dataclasses make their methods, while a
     module loads), kills itself with SIGINT at exit however the exception was handled, and the
     status would be the signal's rather than 130."""
+    sys.unraisablehook = _unraisable
     try:
         signal.signal(signal.SIGTERM, _terminated)
         from bridge.cli.app import main

@@ -211,7 +211,7 @@ def test_mavproxy_shows_sets_saves_and_loads_every_integer_parameter_exactly(tmp
     from autopilot.params import PARAMS
 
     ints = [p for p in PARAMS if p.integer]
-    assert len(ints) == 17
+    assert len(ints) == 18  # GUID_WP_TURN (table version 3) is the 18th
     new = {p.name: _another_value(p) for p in ints if not p.readonly}
     port = free_port()
     v = Vehicle(tmp_path, "--mavlink", f"tcpin:127.0.0.1:{port}", speedup=2.0, duration=900.0)

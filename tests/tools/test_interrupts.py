@@ -157,3 +157,26 @@ def test_a_campaign_stops_at_any_moment_keeping_what_finished(moment, sig, tmp_p
     assert m and m.group(2) == str(out), err
     saved = len(ResultStore.existing(out).read()) if (out / "_campaign.json").exists() else 0
     assert int(m.group(1)) == saved < 200
+
+
+def test_a_ctrl_c_that_lands_in_a_finalizer_is_raised_outside_it():
+    """Python does not raise an exception from a finalizer (a __del__, a weakref callback: imports
+    run them) but prints `Exception ignored in ...`; a Ctrl-C landing there would be lost, and the
+    command would run on to exit 0 (seen once in the suite's start-up moments). The process's hook
+    sends it again, so that it is raised where the command is."""
+    code = """if True:
+        import sys, threading
+        from bridge.cli import entry
+        sys.unraisablehook = entry._unraisable
+        class Finalized:
+            def __del__(self):
+                raise KeyboardInterrupt
+        try:
+            Finalized()
+            threading.Event().wait(60)
+            print("not interrupted")
+        except KeyboardInterrupt:
+            print("interrupted")
+    """
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert (r.stdout, r.stderr) == ("interrupted\n", "")
