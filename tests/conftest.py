@@ -92,3 +92,13 @@ def default_ports_held():
     yield held
     for s in held:
         s.close()
+
+
+def ctrl_c_as_in_a_terminal() -> None:
+    """Popen's preexec_fn for a child that a test interrupts as a terminal's Ctrl-C does: SIGINT at
+    its default. A command a shell starts in the background without job control (a CI runner's
+    `cmd &`) inherits SIGINT ignored, and Python, as every POSIX program, then keeps ignoring it;
+    a terminal's foreground command never has it ignored."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import IDEAL_NAV, MISSIONS, ROOT
+from conftest import IDEAL_NAV, MISSIONS, ROOT, ctrl_c_as_in_a_terminal
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -209,7 +209,8 @@ def test_an_unreachable_cluster_is_one_line_within_ten_seconds(small, tmp_path, 
 
 def _start(args, cwd, env=None):
     return subprocess.Popen([sys.executable, "-m", "bridge.cli", *map(str, args)], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env,
+                            preexec_fn=ctrl_c_as_in_a_terminal)
 
 
 def _await_runs(proc, n: int) -> list[str]:

@@ -17,6 +17,8 @@ import sys
 
 import pytest
 
+from conftest import ctrl_c_as_in_a_terminal
+
 # what `python -v` itself writes on stderr (the imports, the site set-up, the clean-up at exit)
 VERBOSE = re.compile(r"^(#|import |Processing |Adding directory|PyThreadState_Clear: |\[\d+\] removing |"
                      r"p?\[\d\] |Python \d|Type \"help\")")
@@ -28,6 +30,7 @@ def interrupt_at(args, moment, sig, cwd) -> tuple[int, list[str]]:
     started may outlive it."""
     proc = subprocess.Popen([sys.executable, "-v", "-m", "bridge.cli", *map(str, args)], cwd=cwd,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal,
                             env={**os.environ, "COLUMNS": "100"})
     lines: list[str] = []
     try:
@@ -178,5 +181,6 @@ def test_a_ctrl_c_that_lands_in_a_finalizer_is_raised_outside_it():
         except KeyboardInterrupt:
             print("interrupted")
     """
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       preexec_fn=ctrl_c_as_in_a_terminal)
     assert (r.stdout, r.stderr) == ("interrupted\n", "")
