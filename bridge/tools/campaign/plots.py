@@ -21,8 +21,7 @@ from typing import Sequence
 
 from bridge.files.campaign import Criterion
 from bridge.files.criteria import unit_of
-from bridge.files.text import counted
-from bridge.files.text import OutputError
+from bridge.files.text import OutputError, counted
 from bridge.harness.metrics import LEG_KEYS, WAYPOINT_KEYS
 from bridge.tools.campaign.summary import row_values
 from bridge.tools.report import _pyplot, _save
