@@ -35,6 +35,31 @@ def _pct(share) -> str:
     return "-" if share is None else f"{100 * share:.2f} %"
 
 
+def _leg_cells(m: dict) -> tuple[str, ...]:
+    """A leg's cells of the first table: settle 2 %, 5 %, overshoot, ss error, rudder TV, max, HF share."""
+    fmt = _relative(m)
+    return (fmt(m["settling_time_2pct_s"], " s", 2), fmt(m["settling_time_5pct_s"], " s", 2),
+            fmt(m["overshoot_pct"], " %", 2), _signed_opt(m["steady_state_error_deg"], 4),
+            _opt(m["rudder_total_variation_deg"], 2, "°"), _opt(m["rudder_max_deg"], 2, "°"),
+            _pct(m["rudder_hf_power_share"]))
+
+
+def _hold_cells(m: dict) -> tuple[str, ...]:
+    """A leg's cells of the second table: settle 0.5 %, hold error, rudder rate, estimate error."""
+    return (_relative(m)(m.get("settling_time_0p5pct_s"), " s", 2), _opt(m.get("heading_error_rms_deg"), 4, "°"),
+            _opt(m.get("rudder_rate_rms_dps"), 3, " °/s"), _opt(m.get("estimate_heading_error_rms_deg"), 4, "°"))
+
+
+def _relative(m: dict):
+    """The formatter of a leg's metrics relative to its step: a leg without a step (overshoot None)
+    has none, "-" rather than "never"."""
+    return _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
+
+
+def _cells(cells, widths, sep: str) -> str:
+    return sep.join(f"{c:>{w}}" for c, w in zip(cells, widths))
+
+
 LEG_NOTES = ("item: the mission item's number, from 1 (MAVLink's seq + 1); settle: the last time |ψ − ψd| > 2 % (5 %) of the step; ss error: the mean error over the "
              "leg's last 10 s ('-' for a leg held until settled, or shorter than 10 s: it has no steady part); "
              "HF share: the rudder's power above 1 Hz")
@@ -107,24 +132,15 @@ def summary_lines(report: dict, never_started: str = NEVER_STARTED) -> list[str]
         "item  heading   settle 2%  settle 5%  overshoot   ss error  rudder TV  rudder max  HF share",
     ]
     for m in report["legs"]:
-        # a leg without a step (overshoot None) has no relative metrics: "-", not "never"
-        fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-        lines.append(
-            f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  {fmt(m['settling_time_2pct_s'], ' s', 2):>9}  "
-            f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9}  {fmt(m['overshoot_pct'], ' %', 2):>9}  "
-            f"{_signed_opt(m['steady_state_error_deg'], 4):>9}  {_opt(m['rudder_total_variation_deg'], 2, '°'):>9}  "
-            f"{_opt(m['rudder_max_deg'], 2, '°'):>10}  {_pct(m['rudder_hf_power_share']):>8}"
-        )
+        lines.append(f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  "
+                     + _cells(_leg_cells(m), (9, 9, 9, 9, 9, 10, 8), "  "))
     if not report["legs"]:
         lines.append("  (no heading legs)")
     else:
         lines += ["", "item  heading   settle 0.5%  hold error RMS  rudder rate RMS  estimate error RMS"]
         for m in report["legs"]:
-            fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-            lines.append(f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  {fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11}  "
-                         f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>14}  "
-                         f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>15}  "
-                         f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>18}")
+            lines.append(f"{m['item']:>4}  {m['heading_deg']:>6.1f}°  "
+                         + _cells(_hold_cells(m), (11, 14, 15, 18), "  "))
         lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
     wps = report.get("waypoints") or []
     if wps:
@@ -153,22 +169,14 @@ def compare_lines(runs, sensors: str = "mission") -> list[str]:
                       f"{'ss error':>9} {'rudder TV':>11} {'rudder max':>10} {'HF share':>8}"]
         for r in runs:
             for m in r.report["legs"]:
-                fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
-                lines.append(f"{r.report['controller']:<19} {m['item']:>4} {fmt(m['settling_time_2pct_s'], ' s', 2):>9} "
-                             f"{fmt(m['settling_time_5pct_s'], ' s', 2):>9} {fmt(m['overshoot_pct'], ' %', 2):>9} "
-                             f"{_signed_opt(m['steady_state_error_deg'], 4):>9} "
-                             f"{_opt(m['rudder_total_variation_deg'], 2, '°'):>11} "
-                             f"{_opt(m['rudder_max_deg'], 2, '°'):>10} {_pct(m['rudder_hf_power_share']):>8}")
+                lines.append(f"{r.report['controller']:<19} {m['item']:>4} "
+                             + _cells(_leg_cells(m), (9, 9, 9, 9, 11, 10, 8), " "))
         lines += ["", f"{'controller':<19} {'item':>4} {'settle 0.5%':>11} {'hold error RMS':>15} "
                       f"{'rudder rate RMS':>16} {'estimate error RMS':>19}"]
         for r in runs:
             for m in r.report["legs"]:
-                fmt = _fmt if m["overshoot_pct"] is not None else (lambda *_: "-")
                 lines.append(f"{r.report['controller']:<19} {m['item']:>4} "
-                             f"{fmt(m.get('settling_time_0p5pct_s'), ' s', 2):>11} "
-                             f"{_opt(m.get('heading_error_rms_deg'), 4, '°'):>15} "
-                             f"{_opt(m.get('rudder_rate_rms_dps'), 3, ' °/s'):>16} "
-                             f"{_opt(m.get('estimate_heading_error_rms_deg'), 4, '°'):>19}")
+                             + _cells(_hold_cells(m), (11, 15, 16, 19), " "))
         lines += ["", *textwrap.wrap(LEG_NOTES, 96), *textwrap.wrap(HOLD_NOTES, 96)]
     elif not rep.get("waypoints"):
         lines += ["", "(no heading legs and no waypoints)"]
