@@ -188,6 +188,11 @@ def _another_value(p) -> int:
     return p.default + 1 if p.default + 1 <= p.max else p.default - 1
 
 
+# a number as MAVProxy prints it; its prompt ("STABILIZE> "), written from another thread, may be
+# glued to the line right after it
+NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+
+
 def _mavproxy_value(mp: Console, name: str, want: float, timeout: float = 30.0) -> str:
     """`param fetch NAME` until MAVProxy prints `want` for it (a set goes out from MAVProxy's idle
     loop, so a fetch may overtake it); the line it printed."""
@@ -196,7 +201,7 @@ def _mavproxy_value(mp: Console, name: str, want: float, timeout: float = 30.0) 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         mp.send(f"param fetch {name}")
-        line = mp.expect_re(rf"\b{name} = (\S+)", timeout=deadline - time.monotonic())
+        line = mp.expect_re(rf"\b{name} = ({NUMBER})", timeout=deadline - time.monotonic())
         if float(line.group(1)) == want:
             return line.string
     raise AssertionError(f"MAVProxy never read {name} = {want}")
@@ -222,7 +227,7 @@ def test_mavproxy_shows_sets_saves_and_loads_every_integer_parameter_exactly(tmp
         mp.expect(f"Received {len(PARAMS)} parameters", timeout=60)
         for p in ints:
             mp.send(f"param show {p.name}")
-            shown = mp.expect_re(rf"\b{p.name}\s+(\S+)$")
+            shown = mp.expect_re(rf"\b{p.name}\s+({NUMBER})")
             assert float(shown.group(1)) == p.default, shown.string  # not 7.0e-44
         for name, value in new.items():
             mp.send(f"param set {name} {value}")

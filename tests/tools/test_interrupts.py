@@ -50,8 +50,18 @@ def interrupt_at(args, moment, sig, cwd) -> tuple[int, list[str]]:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)
-    own = [line.rstrip("\n") for line in [*lines, *rest.splitlines(True)] if not VERBOSE.match(line)]
+    own = [_own_part(line.rstrip("\n")) for line in [*lines, *rest.splitlines(True)]]
     return proc.returncode, [line for line in own if line]
+
+
+def _own_part(line: str) -> str:
+    """What the command itself wrote on a line of its stderr. The signal may cut a line of -v's
+    short (its write returns EINTR, and the handler runs before the newline is written): the
+    command's own line then follows on the same line, `# code object from ...auvemu: interrupted`."""
+    if not VERBOSE.match(line):
+        return line
+    cut = line.find("auvemu: ")
+    return line[cut:] if cut > 0 else ""
 
 
 def living(group: int) -> list[str]:
