@@ -17,6 +17,8 @@ import sys
 
 import pytest
 
+from conftest import ctrl_c_as_in_a_terminal
+
 # what `python -v` itself writes on stderr (the imports, the site set-up, the clean-up at exit)
 VERBOSE = re.compile(r"^(#|import |Processing |Adding directory|PyThreadState_Clear: |\[\d+\] removing |"
                      r"p?\[\d\] |Python \d|Type \"help\")")
@@ -28,6 +30,7 @@ def interrupt_at(args, moment, sig, cwd) -> tuple[int, list[str]]:
     started may outlive it."""
     proc = subprocess.Popen([sys.executable, "-v", "-m", "bridge.cli", *map(str, args)], cwd=cwd,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal,
                             env={**os.environ, "COLUMNS": "100"})
     lines: list[str] = []
     try:
@@ -47,8 +50,18 @@ def interrupt_at(args, moment, sig, cwd) -> tuple[int, list[str]]:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)
-    own = [line.rstrip("\n") for line in [*lines, *rest.splitlines(True)] if not VERBOSE.match(line)]
+    own = [_own_part(line.rstrip("\n")) for line in [*lines, *rest.splitlines(True)]]
     return proc.returncode, [line for line in own if line]
+
+
+def _own_part(line: str) -> str:
+    """What the command itself wrote on a line of its stderr. The signal may cut a line of -v's
+    short (its write returns EINTR, and the handler runs before the newline is written): the
+    command's own line then follows on the same line, `# code object from ...auvemu: interrupted`."""
+    if not VERBOSE.match(line):
+        return line
+    cut = line.find("auvemu: ")
+    return line[cut:] if cut > 0 else ""
 
 
 def living(group: int) -> list[str]:
@@ -157,3 +170,27 @@ def test_a_campaign_stops_at_any_moment_keeping_what_finished(moment, sig, tmp_p
     assert m and m.group(2) == str(out), err
     saved = len(ResultStore.existing(out).read()) if (out / "_campaign.json").exists() else 0
     assert int(m.group(1)) == saved < 200
+
+
+def test_a_ctrl_c_that_lands_in_a_finalizer_is_raised_outside_it():
+    """Python does not raise an exception from a finalizer (a __del__, a weakref callback: imports
+    run them) but prints `Exception ignored in ...`; a Ctrl-C landing there would be lost, and the
+    command would run on to exit 0 (seen once in the suite's start-up moments). The process's hook
+    sends it again, so that it is raised where the command is."""
+    code = """if True:
+        import sys, threading
+        from bridge.cli import entry
+        sys.unraisablehook = entry._unraisable
+        class Finalized:
+            def __del__(self):
+                raise KeyboardInterrupt
+        try:
+            Finalized()
+            threading.Event().wait(60)
+            print("not interrupted")
+        except KeyboardInterrupt:
+            print("interrupted")
+    """
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       preexec_fn=ctrl_c_as_in_a_terminal)
+    assert (r.stdout, r.stderr) == ("interrupted\n", "")
