@@ -40,9 +40,13 @@ covariance or state resets it too. The next solution starts it again: it never h
 controllers a NaN.
 
 **Start.** One solution tells each state to within its sensor's noise, and the gyro's turn-on
-bias only to within the sensor's figure (EST_GBIAS_INIT): the filter starts from that covariance,
-not from the steady state of a filter that has been running, and runs the full recursion until it
-gets there (a minute or so, while the compass tells it the bias).
+bias only to within the sensor's figure (EST_GBIAS_INIT); the yaw acceleration the model does not
+explain, d, is unknown at the start (a current, a moment, a hull unlike the model), and starts as
+uncertain as the model's error on a full rudder, EST_MODEL_ERR · |b2| · START_RUDDER (30°), so that
+the first seconds' measurements set it rather than the feedforward finding it out slowly. The
+filter starts from that covariance, not from the steady state of a filter that has been running,
+and runs the full recursion until it gets there (a minute or so, while the compass tells it the
+bias).
 
 **Arithmetic.** Discretised exactly for the loop period (zero-order hold, Van Loan's integral:
 `autopilot.kalman`). While a solution arrives every tick, nothing manoeuvres and the covariance
@@ -86,6 +90,7 @@ MANOEUVRE_S = 1.0  # how long the design model's error in a manoeuvre stays cohe
 RATE_SMOOTH_S = 0.2
 RUDDER_RATE_QUIET = math.radians(1.0)
 YAW_ACCEL_QUIET = math.radians(0.1)
+START_RUDDER = math.radians(30.0)  # d's uncertainty at the start: the model's error on this much rudder
 Q_NEGLIGIBLE = 1e-3  # a manoeuvre's variance below this share of d's own is not worth the full recursion
 
 
@@ -299,7 +304,8 @@ class KalmanEstimator(_Nav):
         # filter that has been running, and runs the full recursion until it gets there
         R = self.R
         b0 = self.noise.gyro_bias_initial ** 2
-        start = (R[2], R[1] + b0, R[0], b0, 0.0, R[2])  # v, r, ψ, b, d, c
+        d0 = (self.noise.model_error * abs(self._model_vr[5]) * START_RUDDER) ** 2
+        start = (R[2], R[1] + b0, R[0], b0, d0, R[2])  # v, r, ψ, b, d, c
         P = np.array(self.P_post)
         for i, var in enumerate(start):
             if var > P[i, i]:

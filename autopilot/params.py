@@ -175,7 +175,7 @@ PARAMS: tuple[ParamDef, ...] = (
        "boundary layer Φ of s_c, at least (it widens with the navigation filter's noise: HSM_NOISE_RATE)"),
     _p("HSM_NOISE_RATE", 0.1, "deg/s", 0.001, 30, "hosmc.noise_rate_dps",
        "the rudder rate (1σ) the switching term may make of the estimate's noise: Φ = max(HSM_PHI, K′σ(s_c)/this)"),
-    _p("HSM_DOB_TAU", 0.5, "s", 0, 60, "hosmc.disturbance_tau_s",
+    _p("HSM_DOB_TAU", 0.35, "s", 0, 60, "hosmc.disturbance_tau_s",
        "disturbance feedforward: the filter's unexplained yaw acceleration, low-passed over this (0: none)"),
     # Rudder, as the firmware knows it (ArrayCommand UNITLESS ±1 = ±RUD_SCALE_DEG)
     _p("RUD_LIMIT_DEG", 20.0, "deg", 1, 45, "rudder_limit_deg",
@@ -202,7 +202,7 @@ PARAMS: tuple[ParamDef, ...] = (
        "filter: random walk of the gyro bias (what the bias may drift in one second, 1σ)"),
     _p("EST_GBIAS_INIT", 0.05, "deg/s", 1e-4, 10, "estimator.gyro_bias_initial_dps",
        "filter: 1σ of the gyro's bias when the filter starts (the sensor's turn-on bias)"),
-    _p("EST_YACC_NOISE", 1e-4, "deg/s²/√s", 1e-6, 100, "estimator.yaw_accel_noise",
+    _p("EST_YACC_NOISE", 1e-3, "deg/s²/√s", 1e-6, 100, "estimator.yaw_accel_noise",
        "filter: white yaw acceleration the design model does not explain"),
     _p("EST_ACC_NOISE", 0.001, "m/s²/√s", 1e-6, 10, "estimator.accel_noise",
        "filter: white sway and surge acceleration the design model does not explain"),

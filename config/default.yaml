@@ -36,11 +36,11 @@ autopilot:
     k_switch: 0.3
     phi: 0.02
     noise_rate_dps: 0.1
-    disturbance_tau_s: 0.5
+    disturbance_tau_s: 0.35
   estimator:            # the navigation filter; its measurement figures follow the vehicle's sensors
     type: kalman        # kalman | blend (0.1's fixed blend, with estimator_gain)
     gyro_bias_walk: 0.001
-    yaw_accel_noise: 0.0001
+    yaw_accel_noise: 0.001
     accel_noise: 0.001
     disturbance_walk: 0.002
     model_error: 0.3    # the design model's relative error in a manoeuvre, which d must be free to follow

@@ -266,7 +266,9 @@ class HeadingReference:
         if target is not None:
             self._setpoint = setpoint_rad
             self._governed = False
-            self._plan(target)
+            # a setpoint that moves while the plan runs (a guidance law's, every tick) keeps the plan's
+            # end, so that a moving setpoint is followed within MIN_PLAN_S rather than always a step away
+            self._plan(target, self._t_end if self._t_end > 0.0 else None)
         psi0, r0, a0, v0 = self._x
         psi, r, a, jerk = self._advance()
         # the zero dynamics: v̇ = a11 v + a12 r + b1 δ_r(v, r, a) with r, a along the plan (RK4; the
