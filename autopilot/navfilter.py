@@ -353,7 +353,12 @@ class KalmanEstimator(_Nav):
         y = z - H_ROWS @ xs
         y[0] = wrap_pi(float(y[0]))
         S = H_ROWS @ P @ H_ROWS.T + self._R_diag
-        K = np.linalg.solve(S, H_ROWS @ P).T
+        try:
+            K = np.linalg.solve(S, H_ROWS @ P).T
+        except np.linalg.LinAlgError:  # S not finite (a rudder report far out of range made q so)
+            self.innovations = NO_INNOVATIONS
+            self._P = np.full_like(P, np.nan)  # `step` resets the filter: the covariance is not finite
+            return
         IKH = self._eye - K @ H_ROWS
         P = IKH @ P @ IKH.T + K @ self._R_diag @ K.T
         P = 0.5 * (P + P.T)

@@ -380,6 +380,31 @@ def test_a_non_finite_covariance_resets_the_filter_and_never_gives_a_nan():
     assert abs(math.degrees(wrap_pi(e.psi - truth.psi))) < 2.0  # restarted from the solution
 
 
+def test_a_solution_far_out_of_range_resets_the_filter_and_never_raises():
+    """The CAN fuzz campaign found it: a solution whose sway is float32's largest (finite, so
+    fused) made the next tick's yaw acceleration, and with it the manoeuvre's process noise,
+    infinite; the innovation covariance was singular, the tick raised LinAlgError and the loop
+    lost its rate. Now the filter resets, as for any non-finite covariance, and starts again from
+    the next sane solution."""
+    est = kalman()
+    truth = Truth(DesignModel())
+    fly(est, truth, 2.0, random.Random(16))
+    for _ in range(3):
+        truth.step()
+        est.on_rudder(truth.rudder())
+        est.on_nav(truth.nav(random.Random(17))._replace(linear_velocity_body=(1.8, 3.4e38, 0.0)))
+        e = est.step(truth.t)
+        assert all(math.isfinite(x) for x in numbers(e))
+    assert est.resets >= 1 and est.reset_reason is not None
+    for _ in range(10):
+        truth.step()
+        est.on_rudder(truth.rudder())
+        est.on_nav(truth.nav(random.Random(18)))
+        e = est.step(truth.t)
+    assert e.valid and all(math.isfinite(x) for x in numbers(e))
+    assert abs(math.degrees(wrap_pi(e.psi - truth.psi))) < 2.0
+
+
 def test_the_filter_is_retuned_when_its_figures_or_the_model_change():
     est = kalman()
     fly(est, Truth(DesignModel()), 2.0, random.Random(13))

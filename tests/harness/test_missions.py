@@ -45,10 +45,12 @@ def realistic_step():
 
 def test_realistic_sensors_leave_the_rudder_chattering_free(realistic_step):
     """The navigation issue's targets: a 20° step held 120 s on nps_auv2 with the realistic sensor
-    set (MEMS AHRS, DVL, 1 Hz USBL fixes), default parameters. Measured at seed 1: settling 11.9 s,
-    overshoot 0.67 %, rudder TV 35.7° against 27.0° with ideal sensors (1.32x), HF share 0.01 %,
-    hold error RMS 0.028°, the filter's heading error RMS 0.077°; 0.1's fixed blend (EST_GAIN 1)
-    gave TV 1 415° and HF share 5.1 % on the same mission."""
+    set (MEMS AHRS, DVL, 1 Hz USBL fixes), default parameters. Measured at seed 1 (the planned
+    reference and the disturbance feedforward of issue 21): settling 11.72 s, overshoot 0.65 %,
+    rudder TV 40.0° against 27.3° with ideal sensors (1.46x; 1.52-1.59x at seeds 2-4, as the
+    feedforward passes some of the sensors' noise on; the controller before had 35.7° against
+    27.0°, 1.32x), HF share 0.04 %, hold error RMS 0.015°, the filter's heading error RMS 0.026°;
+    0.1's fixed blend (EST_GAIN 1) gave TV 1 415° and HF share 5.1 % on the same mission."""
     noisy, ideal = realistic_step
     assert noisy["settling_time_2pct_s"] is not None and noisy["settling_time_2pct_s"] <= 13.0
     assert noisy["overshoot_pct"] <= 2.0
@@ -57,7 +59,7 @@ def test_realistic_sensors_leave_the_rudder_chattering_free(realistic_step):
     assert noisy["heading_error_rms_deg"] <= 0.1  # the sensor itself: 0.3° (1σ)
     assert noisy["estimate_heading_error_rms_deg"] <= 0.1
     assert ideal["estimate_heading_error_rms_deg"] <= 0.001  # an ideal sensor: the filter follows it
-    # the yaw-rate estimate against a gyro of 0.1 °/s (1σ), measured at seed 1: RMS 0.029 °/s, every
+    # the yaw-rate estimate against a gyro of 0.1 °/s (1σ), measured at seed 1: RMS 0.016 °/s, every
     # sample within 3σ; with the ideal gyro RMS 0.0006 °/s, and no σ to be within
     assert noisy["estimate_yaw_rate_error_rms_dps"] <= 0.05 and noisy["estimate_yaw_rate_within_3sigma"] >= 0.99
     assert ideal["estimate_yaw_rate_error_rms_dps"] <= 0.002 and ideal["estimate_yaw_rate_within_3sigma"] is None

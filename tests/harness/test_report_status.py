@@ -101,7 +101,8 @@ def test_a_leg_held_until_settled_has_no_steady_state_error_in_the_table():
 def test_a_complete_mission_reports_as_before_with_the_new_keys():
     """`auvemu mission` always starts the mission. The paper's step ends on the tick its 60 s hold
     runs out, before the executor moves past it: complete, not cut short. The metrics are those of
-    the report before these keys were added (measured on the same seed: paper_step.yaml)."""
+    the report before these keys were added, re-measured on the same seed when the navigation filter
+    changed (issue 21: rudder max 1.71160 → 1.71163°, TV 3.57229 → 3.57234°; paper_step.yaml)."""
     report = run_mission(config.load(mission=PAPER_STEP)).report
     assert set(report) == {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",
                            *STATUS_KEYS, "diverged", "divergence"}
@@ -110,8 +111,8 @@ def test_a_complete_mission_reports_as_before_with_the_new_keys():
     (leg,) = report["legs"]
     assert leg["cut_short"] is False and leg["hold_s"] == 60.0 and leg["elapsed_s"] == pytest.approx(60.0)
     assert leg["settling_time_2pct_s"] == 15.15 and leg["settling_time_5pct_s"] == 12.27
-    assert leg["rudder_max_deg"] == pytest.approx(1.7115993986983424, rel=1e-12)
-    assert leg["rudder_total_variation_deg"] == pytest.approx(3.572290242458491, rel=1e-12)
+    assert leg["rudder_max_deg"] == pytest.approx(1.7116250718142683, rel=1e-12)
+    assert leg["rudder_total_variation_deg"] == pytest.approx(3.5723398021800095, rel=1e-12)
     assert warning_lines(report) == []
 
 

@@ -19,6 +19,7 @@ LEG_KEYS = {
     "rudder_total_variation_deg", "rudder_max_deg", "rudder_hf_power_share",
     "heading_error_rms_deg", "rudder_rate_rms_dps", "estimate_heading_error_rms_deg",
     "estimate_yaw_rate_error_rms_dps", "estimate_yaw_rate_within_3sigma",
+    "estimate_nis_heading", "estimate_nis_yaw_rate", "estimate_nis_velocity",
     "item", "hold_s", "elapsed_s", "cut_short",  # which item it is, what the run did with the leg (tests/harness/test_report_status.py)
 }
 REPORT_KEYS = {"mission", "controller", "plant", "sim_time_s", "wall_time_s", "legs", "loop",

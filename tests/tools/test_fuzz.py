@@ -482,7 +482,7 @@ def test_param_set_that_makes_the_estimator_diverge_is_refused_and_counted():
 
 
 @pytest.mark.parametrize("name, exact", [("EST_GAIN", 0.01), ("PROP_ADV_M", 1e-4), ("SMP_PHI", 1e-6),
-                                         ("HSM_REF_POLE", 0.01)])
+                                         ("HSM_REF_ACC", 0.01)])
 def test_param_set_of_a_range_boundary_sent_as_float32_is_accepted(name, exact):
     """float32(0.01) is 0.0099999998, below EST_GAIN's minimum: a ground station could not set the
     minimum it is shown."""
