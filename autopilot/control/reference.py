@@ -29,6 +29,10 @@ inverting its yaw equation:
 so a controller can use δ_r, δ̇_r as feedforward and close the loop on the error to (v_r, r_r, ψ_r).
 v_r is integrated with one RK4 step per control period.
 
+**A moving setpoint.** A setpoint that changes while a plan runs (a guidance law's, every tick) is
+planned for with the running plan's end kept, never less than MIN_PLAN_S on: a ramp of 1°/s is
+followed 0.5° behind, where a fresh HSM_REF_TIME step for each new setpoint stayed 8.2° behind.
+
 **Governed by the vehicle.** The design model believes the NPS AUV II turns at 9°/s on full
 rudder; the hull turns at 4.5°/s, and a hull 25 % off the model at 3°/s. A reference that runs
 ahead of what the vehicle can do winds the controller up and overshoots at the end of the turn.

@@ -328,3 +328,17 @@ def test_an_unstable_zero_dynamics_model_is_refused():
     with pytest.raises(DesignError, match="unstable sway zero dynamics"):
         ref.retune(unstable_zero_dynamics(), RATE, ACC, STEP_S)
     assert ref.model == DesignModel()  # refused: the old model stays
+
+
+def test_a_setpoint_that_moves_every_tick_is_followed_closely_within_the_limits():
+    """A guidance law's setpoint moves a little every tick. Each new one keeps the running plan's
+    end (at least MIN_PLAN_S on), so the reference follows a ramp of 1°/s 0.50° behind (measured);
+    planned as a fresh HSM_REF_TIME step every tick it stayed 8.2° behind (the lawnmower's on-line
+    cross-track error in a cross current grew past its 1 m)."""
+    out = fly(reference(), lambda t: 1.0 * t, 60.0)
+    psi, r, a = (column(out, k) for k in ("psi", "r", "a"))
+    t = np.arange(len(out)) * DT + DT
+    lag = np.degrees(D(1.0) * t - psi)[t >= 30.0]
+    assert np.min(lag) == pytest.approx(0.5, abs=0.01) and np.max(lag) == pytest.approx(0.5, abs=0.01)
+    assert np.all(np.abs(r) <= RATE * (1 + EPS)) and np.all(np.abs(a) <= ACC * (1 + EPS))
+    assert np.degrees(r[t >= 30.0]) == pytest.approx(1.0, abs=0.05)
