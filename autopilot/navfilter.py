@@ -25,10 +25,16 @@ model's yaw acceleration is wrong by a share of each of its terms (EST_MODEL_ERR
 coefficients and the hull's cross-flow drag), and that error changes as fast as those terms do,
 so while the rudder moves or the yaw rate changes d's process noise grows by
 
-    q_m = EST_MODEL_ERR² · T_m · ((b2 δ̇)² + (a22 ṙ)²)        (T_m = MANOEUVRE_S, 1 s)
+    q_m = EST_MODEL_ERR² · T_m · ((b2 δ̇)² + (a22 ṙ)² + (a22 r / T_t)²)   (T_m = MANOEUVRE_S, 1 s;
+                                                                  T_t = TURN_S, 20 s)
 
-(δ̇ from the servo's reported rudder, ṙ the filter's own yaw acceleration): in a turn the filter
-follows the gyro and the compass and d takes up the model's error within a second; in a steady
+(δ̇ from the servo's reported rudder, ṙ the filter's own yaw acceleration, r its yaw rate): in a
+turn the filter follows the gyro and the compass and d takes up the model's error within a
+second. The last term keeps d free through a steady turn, where the rudder and the rate stand
+still but the model is still wrong by a share of a22 r: without it the filter went back to
+trusting the model there, and the gyro's bias, known only to its turn-on figure in the first
+minute, took up the difference (the worst leg of robust_turns, a 90° turn from the start: 0.3°/s
+off the yaw rate and 0.5° off the heading, RMS 0.27°; with it 0.09°). In a steady
 hold, where the model is right but for a constant d, it smooths the sensors' noise with the
 model, which the compass alone (0.3°) and the gyro alone (0.1°/s) could not.
 
@@ -90,6 +96,11 @@ MANOEUVRE_S = 1.0  # how long the design model's error in a manoeuvre stays cohe
 RATE_SMOOTH_S = 0.2
 RUDDER_RATE_QUIET = math.radians(1.0)
 YAW_ACCEL_QUIET = math.radians(0.1)
+# in a steady turn the model's error (a share of its damping term a22 r: the hull's cross-flow drag
+# grows with the rate) changes as the turn goes on: d may drift by that share over TURN_S, so that it,
+# and not the gyro's bias, takes up the difference; a yaw rate within YAW_RATE_QUIET is a hold's
+TURN_S = 20.0
+YAW_RATE_QUIET = math.radians(0.5)
 START_RUDDER = math.radians(30.0)  # d's uncertainty at the start: the model's error on this much rudder
 Q_NEGLIGIBLE = 1e-3  # a manoeuvre's variance below this share of d's own is not worth the full recursion
 
@@ -332,7 +343,8 @@ class KalmanEstimator(_Nav):
         self._rudder_rate += (abs(delta - self._delta_prev) / self.dt - self._rudder_rate) * self._rate_smooth
         rudder_rate = max(0.0, self._rudder_rate - RUDDER_RATE_QUIET)
         yaw_accel = max(0.0, abs(a21 * v + a22 * r + b2 * delta + d) - YAW_ACCEL_QUIET)
-        return self._q_scale * k * k * ((b2 * rudder_rate) ** 2 + (a22 * yaw_accel) ** 2)
+        turn = max(0.0, abs(r) - YAW_RATE_QUIET) / TURN_S
+        return self._q_scale * k * k * ((b2 * rudder_rate) ** 2 + (a22 * yaw_accel) ** 2 + (a22 * turn) ** 2)
 
     def _full_tick(self, x: list[float], delta: float, nav: GlobalNavigationSolution | None, q: float) -> None:
         """The full recursion: predict (d's variance grown by the manoeuvre's q), then the three
