@@ -51,7 +51,7 @@ from autopilot.control.design import DesignError, DesignModel
 from autopilot.geo import turn_angle, wrap_pi
 
 STEP_SAMPLES = 24  # a step's quintic is checked against the limits at this many points
-MIN_PLAN_S = 2.0  # no plan made again after saturation is shorter than this
+MIN_PLAN_S = 2.0  # no plan made again (after saturation, or for a moving setpoint) is shorter than this
 GOVERNED_STOP = 0.5  # a governed stop decelerates at this share of HSM_REF_ACC
 GOVERNED_LEAD_S = 1.0  # a governed turn's rate cap: the vehicle's rate this long on at its acceleration
 GOVERNED_MIN_RATE = math.radians(0.5)  # a governed turn's rate cap is never below this
