@@ -35,6 +35,9 @@ from bridge.files.runlog import LOG_COLUMNS
 from bridge.harness.sim import (BOARD_NODE_PARAMS, BOARD_RX, BOARD_SERVICES, FIRMWARE_RX, FIRMWARE_SERVICES,
                                 PlantBoard, Recorder, design_check)
 
+# the run log's last columns, the firmware's estimate and its filter's innovations: the plant
+# process has neither
+_FIRMWARE_ONLY = (math.nan,) * (len(LOG_COLUMNS) - LOG_COLUMNS.index("est_heading_deg"))
 STARTUP_WAIT_S = 30.0
 
 
@@ -138,8 +141,8 @@ class PlantProcess(_Process):
         nan = math.nan
         self.recorder.append((
             now_s, math.degrees(s.psi), nan, nan, s.v, math.degrees(s.r), s.u, math.degrees(b.servo.command_rad),
-            math.degrees(s.rudder), nan, nan, s.north_m, s.east_m, s.prop, -1, int(armed), -1, nan, nan, nan, nan, nan,
-            nan,
+            math.degrees(s.rudder), nan, nan, s.north_m, s.east_m, s.prop, -1, int(armed), -1,
+            *_FIRMWARE_ONLY,
         ))
 
     def _start(self) -> None:
