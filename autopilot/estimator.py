@@ -6,11 +6,11 @@ rudder (its Status), never from the plant: the firmware does not know it is simu
 
 Two estimators, by EST_TYPE:
 
-- `kalman` (the default): the navigation filter, `autopilot.navfilter.KalmanEstimator`: the
-  heading propagated with the gyro and corrected by the compass (a kinematic filter that no model
-  of the hull enters), the controllers' yaw rate and sway from the design model aided by the gyro
-  and the DVL, and each fusion's normalised innovation squared for the firmware's consistency
-  check (docs/navigation.md);
+- `kalman` (the default): the navigation filter, `autopilot.navfilter.KalmanEstimator`: a Kalman
+  filter on the design model, driven by the measured rudder, with the gyro's bias, the yaw
+  acceleration the model does not explain and the current across the hull as states; its trust in
+  the model falls while the vehicle manoeuvres, and it hands on each fusion's normalised
+  innovation squared for the firmware's consistency check (docs/navigation.md);
 - `blend`: the estimator of release 0.1 (`BlendEstimator`): each tick the design model predicts
   (v, r, ψ) one Euler step and the measurement corrects it by the fixed weight EST_GAIN (1: the
   measurement as it is). It is kept for comparison and for old parameter files.

@@ -183,8 +183,9 @@ PARAMS: tuple[ParamDef, ...] = (
     _p("RUD_SCALE_DEG", 20.0, "deg", 1, 90, "rudder_scale_deg",
        "the servo's full scale: the angle its UNITLESS command ±1 means (a property of the servo)",
        reboot_required=True),
-    # Estimator: the navigation filter (autopilot/estimator.py). The measurement figures follow the
-    # vehicle's sensors (sensors: nav:) unless set explicitly; the process-noise figures tune it.
+    # Estimator: the navigation filter (autopilot/navfilter.py; the blend: autopilot/estimator.py). The
+    # measurement figures follow the vehicle's sensors (sensors: nav:) unless set explicitly; the
+    # process-noise figures tune it.
     _p("EST_TYPE", 1, "", 0, 1, "estimator.type",
        "state estimator: kalman (the navigation filter), or blend (0.1's fixed blend, EST_GAIN)",
        integer=True, choices=EST_TYPES),

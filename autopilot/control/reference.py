@@ -185,7 +185,8 @@ class HeadingReference:
 
     def _plan(self, target: float, min_duration_s: float | None = None) -> None:
         """The plan from the reference's state to `target` (module docstring). min_duration_s:
-        a plan made again after saturation, which keeps the old plan's end for a step."""
+        a plan made again while one runs (after saturation, or for a setpoint that moved), which
+        keeps the running plan's end for a step."""
         p0, v0, a0, _ = self._x
         distance = target - p0
         s = 1.0 if distance > 0.0 else -1.0 if distance < 0.0 else (1.0 if v0 >= 0.0 else -1.0)
